@@ -1,0 +1,200 @@
+"""MultiTaskReplayBuffer: per-task RL storage and per-task context storage, sampled a whole meta-batch at a time."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+
+FIELDS = ("observations", "actions", "rewards", "next_observations", "dones")
+
+
+class MetaBatch(NamedTuple):
+    """Transitions of a meta-batch, each of shape ``(n_tasks, batch_size, ...)``."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    rewards: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+
+
+class MultiTaskReplayBuffer:
+    """Replay storage for many tasks at once, as PEARL keeps it, in preallocated float32 arrays.
+
+    - RL storage: a ring of ``buffer_size`` transitions per task; arrays of shape ``(n_tasks, buffer_size, ...)``.
+    - Context storage: per task, the positions (in the RL storage) of the transitions that the encoder may
+      read, cleared when the task is collected anew (PEARL's encoder buffer, without a second copy of the data).
+
+    ``dones`` is 1 only for a true termination: a ``TimeLimit`` truncation is stored as ``done = 0`` so that its
+    value is bootstrapped, and the terminal observation is stored as ``next_observation`` either way.
+
+    Memory is allocated at the first ``add`` (so a model loaded for evaluation never allocates it) with
+    ``np.zeros``, whose pages the OS maps only when written: resident memory follows what is stored.
+    Sampling is one vectorised gather for the whole meta-batch.
+
+    :param n_tasks: number of tasks (train tasks) stored
+    :param buffer_size: RL capacity per task (oldest transitions are overwritten first)
+    :param obs_dim: observation size
+    :param action_dim: action size
+    :param context_size: capacity of each task's context storage
+    :param device: where sampled tensors are put
+    """
+
+    def __init__(
+        self,
+        n_tasks: int,
+        buffer_size: int,
+        obs_dim: int,
+        action_dim: int,
+        context_size: int,
+        device: th.device | str = "cpu",
+    ):
+        for name, value in (("n_tasks", n_tasks), ("buffer_size", buffer_size), ("context_size", context_size)):
+            if int(value) <= 0:
+                raise ValueError(f"MultiTaskReplayBuffer needs {name} > 0, got {value}.")
+        if context_size > buffer_size:
+            raise ValueError(
+                f"context_size={context_size} exceeds buffer_size={buffer_size}: the context of a task points into its "
+                "RL storage, so buffer_size must be at least the steps collected on a task in one iteration."
+            )
+        self.n_tasks = int(n_tasks)
+        self.buffer_size = int(buffer_size)
+        self.obs_dim = int(obs_dim)
+        self.action_dim = int(action_dim)
+        self.context_size = int(context_size)
+        self.device = th.device(device)
+        self.pos = np.zeros(self.n_tasks, dtype=np.int64)
+        self.sizes = np.zeros(self.n_tasks, dtype=np.int64)
+        self.context_pos = np.zeros(self.n_tasks, dtype=np.int64)
+        self.context_sizes = np.zeros(self.n_tasks, dtype=np.int64)
+        self._arrays: dict[str, np.ndarray] | None = None
+        self._context_index: np.ndarray | None = None
+
+    # -- storage -------------------------------------------------------------------------------------------------
+    @property
+    def allocated(self) -> bool:
+        return self._arrays is not None
+
+    def _field_shapes(self) -> dict[str, tuple[int, ...]]:
+        obs, act = (self.obs_dim,), (self.action_dim,)
+        return {"observations": obs, "actions": act, "rewards": (), "next_observations": obs, "dones": ()}
+
+    def _allocate(self) -> None:
+        shapes = self._field_shapes()
+        self._arrays = {k: np.zeros((self.n_tasks, self.buffer_size, *shapes[k]), dtype=np.float32) for k in FIELDS}
+        self._context_index = np.zeros((self.n_tasks, self.context_size), dtype=np.int64)
+
+    def nbytes(self) -> int:
+        """Bytes of the stored transitions, as raw float32 (what a perfect buffer would hold)."""
+        row = 4 * (2 * self.obs_dim + self.action_dim + 2)
+        return int(self.sizes.sum()) * row + int(self.context_sizes.sum()) * 8
+
+    def add(
+        self,
+        task_ids: np.ndarray,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        dones: np.ndarray,
+        to_context: bool | np.ndarray = True,
+    ) -> None:
+        """Store one transition per row, row ``i`` into task ``task_ids[i]``; ``to_context`` also exposes it to
+        the encoder (a bool, or one per row). Several rows may share a task."""
+        if self._arrays is None:
+            self._allocate()
+        assert self._arrays is not None and self._context_index is not None
+        task_ids = np.asarray(task_ids, dtype=np.int64).reshape(-1)
+        rank = _rank_within_task(task_ids)
+        slots = (self.pos[task_ids] + rank) % self.buffer_size
+        values = {"observations": obs, "actions": actions, "rewards": rewards, "next_observations": next_obs,
+                  "dones": dones}
+        for key in FIELDS:
+            self._arrays[key][task_ids, slots] = np.asarray(values[key], dtype=np.float32).reshape(
+                self._arrays[key][task_ids, slots].shape
+            )
+        counts = np.bincount(task_ids, minlength=self.n_tasks)
+        self.pos = (self.pos + counts) % self.buffer_size
+        self.sizes = np.minimum(self.sizes + counts, self.buffer_size)
+
+        ctx_mask = np.broadcast_to(np.asarray(to_context, dtype=bool), task_ids.shape)
+        if ctx_mask.any():
+            ctx_tasks, ctx_slots = task_ids[ctx_mask], slots[ctx_mask]
+            ctx_rank = _rank_within_task(ctx_tasks)
+            self._context_index[ctx_tasks, (self.context_pos[ctx_tasks] + ctx_rank) % self.context_size] = ctx_slots
+            ctx_counts = np.bincount(ctx_tasks, minlength=self.n_tasks)
+            self.context_pos = (self.context_pos + ctx_counts) % self.context_size
+            self.context_sizes = np.minimum(self.context_sizes + ctx_counts, self.context_size)
+
+    def clear_context(self, task_ids: np.ndarray) -> None:
+        """Empty the context storage of the given tasks (their RL storage is kept)."""
+        task_ids = np.asarray(task_ids, dtype=np.int64)
+        self.context_pos[task_ids] = 0
+        self.context_sizes[task_ids] = 0
+
+    # -- sampling ------------------------------------------------------------------------------------------------
+    def _check_nonempty(self, task_ids: np.ndarray, sizes: np.ndarray, what: str) -> None:
+        empty = task_ids[sizes[task_ids] == 0]
+        if len(empty):
+            raise RuntimeError(
+                f"The {what} storage of task(s) {empty.tolist()} is empty: collect data on every train task before "
+                "sampling (VIBMetaSAC does this with initial_steps_per_task > 0)."
+            )
+
+    def _gather(self, task_ids: np.ndarray, slots: np.ndarray) -> MetaBatch:
+        assert self._arrays is not None
+        rows = task_ids[:, None]
+        return MetaBatch(*(th.as_tensor(self._arrays[key][rows, slots], device=self.device) for key in FIELDS))
+
+    def sample(self, task_ids: np.ndarray, batch_size: int) -> MetaBatch:
+        """``batch_size`` transitions of each task's RL storage, uniformly, in one gather."""
+        task_ids = np.asarray(task_ids, dtype=np.int64)
+        self._check_nonempty(task_ids, self.sizes, "RL")
+        slots = (np.random.random_sample((len(task_ids), batch_size)) * self.sizes[task_ids, None]).astype(np.int64)
+        return self._gather(task_ids, slots)
+
+    def sample_context(self, task_ids: np.ndarray, batch_size: int) -> MetaBatch:
+        """``batch_size`` transitions of each task's context storage, uniformly (with replacement)."""
+        assert self._context_index is not None or not len(task_ids)
+        task_ids = np.asarray(task_ids, dtype=np.int64)
+        self._check_nonempty(task_ids, self.context_sizes, "context")
+        assert self._context_index is not None
+        picks = (np.random.random_sample((len(task_ids), batch_size)) * self.context_sizes[task_ids, None])
+        slots = self._context_index[task_ids[:, None], picks.astype(np.int64)]
+        return self._gather(task_ids, slots)
+
+    # -- pickling: only what is stored -----------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        arrays, index = state.pop("_arrays"), state.pop("_context_index")
+        state["device"] = str(self.device)
+        if arrays is not None:
+            assert index is not None
+            state["_stored"] = {k: [a[t, : self.sizes[t]].copy() for t in range(self.n_tasks)] for k, a in arrays.items()}
+            state["_stored_context"] = [index[t, : self.context_sizes[t]].copy() for t in range(self.n_tasks)]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        stored, stored_context = state.pop("_stored", None), state.pop("_stored_context", None)
+        self.__dict__.update(state)
+        self.device = th.device(state["device"])
+        self._arrays, self._context_index = None, None
+        if stored is not None:
+            self._allocate()
+            assert self._arrays is not None and self._context_index is not None
+            for key, per_task in stored.items():
+                for t, values in enumerate(per_task):
+                    self._arrays[key][t, : len(values)] = values
+            for t, values in enumerate(stored_context):
+                self._context_index[t, : len(values)] = values
+
+
+def _rank_within_task(task_ids: np.ndarray) -> np.ndarray:
+    """For each row, how many earlier rows have the same task id (0 for the first), without a Python loop."""
+    order = np.argsort(task_ids, kind="stable")
+    sorted_ids = task_ids[order]
+    ranks = np.empty_like(task_ids)
+    ranks[order] = np.arange(len(task_ids)) - np.searchsorted(sorted_ids, sorted_ids, side="left")
+    return ranks

@@ -1,0 +1,299 @@
+"""Policies of VIBMetaSAC: the probabilistic context encoder E(z|c) and the z-conditioned SAC networks."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy, ContinuousCritic
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import FlattenExtractor, create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac.policies import Actor
+from torch import nn
+from torch.nn import functional as F
+
+MIN_VARIANCE = 1e-7
+
+ContextLike = np.ndarray | th.Tensor
+
+
+def product_of_gaussians(means: th.Tensor, variances: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """Posterior of K independent Gaussian factors over z: ``var = 1 / sum_k 1/var_k``,
+    ``mean = var * sum_k mean_k / var_k``, reduced over dim -2 (the K transitions). K = 0 gives the prior N(0, I)."""
+    if means.shape[-2] == 0:
+        shape = (*means.shape[:-2], means.shape[-1])
+        return means.new_zeros(shape), means.new_ones(shape)
+    precisions = 1.0 / variances
+    variance = 1.0 / precisions.sum(dim=-2)
+    mean = variance * (means * precisions).sum(dim=-2)
+    return mean, variance
+
+
+def kl_to_standard_normal(mean: th.Tensor, variance: th.Tensor) -> th.Tensor:
+    """KL(N(mean, diag variance) || N(0, I)), summed over the latent dimensions."""
+    return 0.5 * (variance + mean.pow(2) - 1.0 - th.log(variance)).sum(dim=-1)
+
+
+class ContextEncoder(nn.Module):
+    """E(z|c): maps each transition of a context to a Gaussian factor over z; the posterior is their product.
+
+    :param input_dim: width of one context transition, ``(s, a, r)`` or ``(s, a, r, s')``
+    :param latent_dim: size of z
+    :param net_arch: hidden layer sizes (Table 2: 3 x 200)
+    :param activation_fn: activation function
+    """
+
+    def __init__(self, input_dim: int, latent_dim: int, net_arch: Sequence[int], activation_fn: type[nn.Module]):
+        super().__init__()
+        self.input_dim = input_dim
+        self.latent_dim = latent_dim
+        self.net = nn.Sequential(*create_mlp(input_dim, 2 * latent_dim, list(net_arch), activation_fn))
+
+    def factors(self, context: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Per-transition means and variances, ``(..., K, latent_dim)`` each."""
+        out = self.net(context)
+        mean, raw_variance = out[..., : self.latent_dim], out[..., self.latent_dim :]
+        return mean, F.softplus(raw_variance).clamp(min=MIN_VARIANCE)
+
+    def forward(self, context: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Posterior mean and variance of contexts ``(n_tasks, K, input_dim)``: ``(n_tasks, latent_dim)`` each."""
+        if context.shape[-2] == 0:
+            return product_of_gaussians(context.new_zeros((*context.shape[:-1], self.latent_dim)), context)
+        return product_of_gaussians(*self.factors(context))
+
+
+class VIBMetaSACPolicy(BasePolicy):
+    """Policy of VIBMetaSAC: encoder E(z|c), tanh-Gaussian actor pi(a|s,z), twin Q(s,a,z), V(s,z) and target V.
+
+    ``predict()`` acts on the latent set by :meth:`adapt` (one per sub-env, or one for all); before any
+    adaptation it uses the prior mean z = 0.
+
+    :param observation_space: observation space (a flat Box)
+    :param action_space: action space (a Box)
+    :param lr_schedule: learning rate schedule; each optimizer starts at its value
+        (VIBMetaSAC updates every group with its own schedule)
+    :param net_arch: hidden layers of actor, critics and V (Table 2: 3 x 300), a list or a dict with keys
+        ``pi`` (actor), ``qf`` (critics) and ``vf`` (V)
+    :param encoder_net_arch: hidden layers of the context encoder (Table 2: 3 x 200)
+    :param latent_dim: size of the task variable z (Table 2: 5)
+    :param use_next_obs_in_context: encode transitions as ``(s, a, r, s')`` rather than ``(s, a, r)``
+    :param activation_fn: activation function of every network
+    :param optimizer_class: optimizer of every network group
+    :param optimizer_kwargs: extra arguments of the optimizers
+    """
+
+    actor: Actor
+    critic: ContinuousCritic
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        encoder_net_arch: list[int] | None = None,
+        latent_dim: int = 5,
+        use_next_obs_in_context: bool = False,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+        )
+        if net_arch is None:
+            net_arch = [300, 300, 300]
+        self.net_arch = net_arch
+        self.encoder_net_arch = [200, 200, 200] if encoder_net_arch is None else list(encoder_net_arch)
+        self.latent_dim = int(latent_dim)
+        self.use_next_obs_in_context = use_next_obs_in_context
+        self.activation_fn = activation_fn
+        self.obs_dim = int(np.prod(observation_space.shape))  # type: ignore[arg-type]
+        self.action_dim = get_action_dim(action_space)
+        self._build(lr_schedule)
+        self.reset_latent()
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        arch = self.net_arch if isinstance(self.net_arch, dict) else {"pi": self.net_arch, "qf": self.net_arch}
+        pi_arch, qf_arch = list(arch["pi"]), list(arch["qf"])
+        vf_arch = list(arch.get("vf", qf_arch))
+        features_dim = self.obs_dim + self.latent_dim
+        obs_z_space = spaces.Box(-np.inf, np.inf, shape=(features_dim,), dtype=np.float32)
+
+        self.actor = Actor(
+            obs_z_space,
+            self.action_space,  # type: ignore[arg-type]
+            pi_arch,
+            FlattenExtractor(obs_z_space),
+            features_dim,
+            activation_fn=self.activation_fn,
+        )
+        self.critic = ContinuousCritic(
+            obs_z_space,
+            self.action_space,  # type: ignore[arg-type]
+            qf_arch,
+            FlattenExtractor(obs_z_space),
+            features_dim,
+            activation_fn=self.activation_fn,
+            n_critics=2,
+            share_features_extractor=False,
+        )
+        self.value_net = nn.Sequential(*create_mlp(features_dim, 1, vf_arch, self.activation_fn))
+        self.value_target = copy.deepcopy(self.value_net)
+        self.value_target.requires_grad_(False)
+        self.encoder = ContextEncoder(self.context_dim, self.latent_dim, self.encoder_net_arch, self.activation_fn)
+
+        lr = lr_schedule(1)
+        self.actor.optimizer = self._make_optimizer(self.actor.parameters(), lr)
+        self.critic.optimizer = self._make_optimizer(self.critic.parameters(), lr)
+        self.value_optimizer = self._make_optimizer(self.value_net.parameters(), lr)
+        self.encoder_optimizer = self._make_optimizer(self.encoder.parameters(), lr)
+        self.value_target.train(False)
+
+    def _make_optimizer(self, params: Any, lr: float) -> th.optim.Optimizer:
+        return self.optimizer_class(params, lr=lr, **self.optimizer_kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                encoder_net_arch=self.encoder_net_arch,
+                latent_dim=self.latent_dim,
+                use_next_obs_in_context=self.use_next_obs_in_context,
+                activation_fn=self.activation_fn,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                lr_schedule=self._dummy_schedule,  # the algorithm sets learning rates itself
+            )
+        )
+        return data
+
+    # -- context -------------------------------------------------------------------------------------------------
+    @property
+    def context_dim(self) -> int:
+        """Width of one encoder input: ``(s, a, r)``, plus ``s'`` with ``use_next_obs_in_context``."""
+        return self.obs_dim * (2 if self.use_next_obs_in_context else 1) + self.action_dim + 1
+
+    def context_features(
+        self, obs: th.Tensor, actions: th.Tensor, rewards: th.Tensor, next_obs: th.Tensor
+    ) -> th.Tensor:
+        """Encoder input from transitions (actions already scaled to [-1, 1]); rewards are the env's, unscaled."""
+        parts = [obs, actions, rewards.unsqueeze(-1)]
+        if self.use_next_obs_in_context:
+            parts.append(next_obs)
+        return th.cat(parts, dim=-1)
+
+    def context_from_array(self, context: ContextLike) -> th.Tensor:
+        """Encoder input ``(K, context_dim)`` from transitions ``[s, a, r, s']`` (or ``[s, a, r]``) with actions in
+        the env's units, as recorded by ``MultiTaskVecEnv.get_context``."""
+        array = np.asarray(context.detach().cpu().numpy() if isinstance(context, th.Tensor) else context)
+        full, short = 2 * self.obs_dim + self.action_dim + 1, self.obs_dim + self.action_dim + 1
+        if array.ndim != 2 or array.shape[1] not in (full, short):
+            raise ValueError(
+                f"A context must be a 2-D array of transitions, one row [s, a, r, s'] of width {full} (obs {self.obs_dim}"
+                f" + action {self.action_dim} + reward 1 + next obs {self.obs_dim}) or [s, a, r] of width {short}; "
+                f"got shape {array.shape}. MultiTaskVecEnv.get_context(env_idx) returns the right format."
+            )
+        if array.shape[1] == short and self.use_next_obs_in_context:
+            raise ValueError(
+                f"This model encodes (s, a, r, s') (use_next_obs_in_context=True): its context needs rows of width "
+                f"{full}, got {short} (no next observation)."
+            )
+        if not np.issubdtype(array.dtype, np.number) or np.issubdtype(array.dtype, np.complexfloating):
+            raise TypeError(f"A context must hold real numbers, got dtype {array.dtype}.")
+        if not np.isfinite(array).all():
+            raise ValueError("The context contains NaN or inf values; drop those transitions before adapt().")
+        array = array.astype(np.float32)
+        o, a = self.obs_dim, self.action_dim
+        obs, actions, rewards = array[:, :o], self.scale_action(array[:, o : o + a]), array[:, o + a]
+        next_obs = array[:, o + a + 1 :] if array.shape[1] == full else np.zeros_like(obs)
+        to_tensor = lambda x: th.as_tensor(np.asarray(x, dtype=np.float32), device=self.device)  # noqa: E731
+        return self.context_features(to_tensor(obs), to_tensor(actions), to_tensor(rewards), to_tensor(next_obs))
+
+    # -- latent and adaptation -----------------------------------------------------------------------------------
+    def reset_latent(self, n_envs: int = 1) -> None:
+        """Back to the prior: z = 0 (the prior mean) for ``n_envs`` sub-envs (1 = shared by all)."""
+        self.latent_mean = th.zeros((n_envs, self.latent_dim), device=self.device)
+        self.latent_var = th.ones((n_envs, self.latent_dim), device=self.device)
+        self.latent = self.latent_mean.clone()
+
+    def set_latent(self, z: th.Tensor) -> None:
+        """Act with the given z, one row per sub-env (or one row for all)."""
+        self.latent = z.detach().to(self.device).reshape(-1, self.latent_dim)
+
+    @th.no_grad()
+    def adapt(
+        self,
+        context: ContextLike | Sequence[ContextLike],
+        env_indices: Sequence[int] | None = None,
+        sample: bool = False,
+    ) -> th.Tensor:
+        """Infer the posterior q(z|c) of each context and act on it; no gradient step, no parameter change.
+
+        :param context: one context (an array of transitions, rows ``[s, a, r, s']``, actions in env units), used
+            for every sub-env, or a list of contexts, one per sub-env (or per entry of ``env_indices``).
+            An empty context gives the prior.
+        :param env_indices: the sub-envs whose latent to set (the others keep theirs); requires a latent per
+            sub-env (``reset_latent(n_envs)``) or a list covering every sub-env
+        :param sample: act on a sample z ~ q(z|c) instead of the posterior mean
+        :return: the z now used, one row per sub-env
+        """
+        contexts = [context] if isinstance(context, np.ndarray | th.Tensor) else list(context)
+        if not contexts:
+            raise ValueError("adapt() got an empty list of contexts; pass one context per sub-env.")
+        means, variances = zip(*(self.encoder(self.context_from_array(c).unsqueeze(0)) for c in contexts))
+        mean, var = th.cat(means), th.cat(variances)
+        z = mean + var.sqrt() * th.randn_like(var) if sample else mean
+        if env_indices is None:
+            self.latent_mean, self.latent_var, self.latent = mean, var, z
+            return z
+        env_indices = list(env_indices)
+        if len(env_indices) != len(contexts):
+            raise ValueError(f"Got {len(contexts)} contexts for {len(env_indices)} env_indices; give one each.")
+        if max(env_indices) >= len(self.latent):
+            raise ValueError(
+                f"env_indices {env_indices} out of range for {len(self.latent)} latent(s): call "
+                "policy.reset_latent(n_envs) first to keep one latent per sub-env."
+            )
+        self.latent_mean[env_indices], self.latent_var[env_indices], self.latent[env_indices] = mean, var, z
+        return self.latent
+
+    def _latent_for(self, n: int) -> th.Tensor:
+        if len(self.latent) == n:
+            return self.latent
+        if len(self.latent) == 1:
+            return self.latent.expand(n, -1)
+        raise ValueError(
+            f"predict() got {n} observation(s) but the policy holds {len(self.latent)} latents (one per sub-env); "
+            "predict on one observation per sub-env, or call reset_latent()/adapt() for this number of envs."
+        )
+
+    def obs_z(self, obs: th.Tensor, z: th.Tensor) -> th.Tensor:
+        return th.cat([obs.float().reshape(len(obs), -1), z], dim=-1)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        obs = observation.float().reshape(-1, self.obs_dim)  # type: ignore[union-attr]
+        return self.actor(self.obs_z(obs, self._latent_for(len(obs))), deterministic)
+
+    def forward(self, obs: th.Tensor, deterministic: bool = False) -> th.Tensor:
+        return self._predict(obs, deterministic=deterministic)
+
+    def set_training_mode(self, mode: bool) -> None:
+        self.actor.set_training_mode(mode)
+        self.critic.set_training_mode(mode)
+        self.value_net.train(mode)
+        self.encoder.train(mode)
+        self.training = mode
+
+
+MlpPolicy = VIBMetaSACPolicy

@@ -1,0 +1,171 @@
+"""MultiTaskVecEnv: an SB3 VecEnv wrapper that assigns tasks to sub-envs and records their context."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from sb3_vib.envs.task_api import TASK_API_METHODS, Task
+
+
+def context_width(obs_dim: int, action_dim: int) -> int:
+    """Width of one recorded transition ``(s, a, r, s')``."""
+    return 2 * obs_dim + action_dim + 1
+
+
+class MultiTaskVecEnv(VecEnvWrapper):
+    """Give every sub-env of ``venv`` a task of its family, and record what each sub-env saw on its task.
+
+    ``n_train_tasks + n_test_tasks`` tasks are sampled once with ``sample_tasks(n, seed=task_seed)``; the first
+    ``n_train_tasks`` are the train tasks, the last ``n_test_tasks`` the test tasks (as PEARL does). Task ids index
+    ``tasks`` = train tasks then test tasks. Every step's info carries ``task_id``.
+
+    The wrapper records each sub-env's transitions ``(s, a, r, s')`` since its task was last set
+    (:meth:`get_context`); actions are recorded as passed to ``step`` (the env's action units) and ``s'`` of the
+    last step of an episode is the terminal observation.
+
+    :param venv: a VecEnv whose sub-envs implement the task API (``sample_tasks``, ``set_task``, ``get_task``)
+    :param n_train_tasks: number of train tasks (default: the family's ``default_n_train_tasks``)
+    :param n_test_tasks: number of held-out test tasks (default: the family's ``default_n_test_tasks``)
+    :param task_seed: seed of the task sample, so that train and test tasks are the same in every run
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        n_train_tasks: int | None = None,
+        n_test_tasks: int | None = None,
+        task_seed: int | None = 0,
+    ):
+        super().__init__(venv)
+        check_vec_env_task_api(venv)
+        if not isinstance(venv.observation_space, spaces.Box) or len(venv.observation_space.shape) != 1:
+            raise ValueError(
+                f"MultiTaskVecEnv needs a flat Box observation space, got {venv.observation_space}: Dict and image "
+                "observations are not supported yet; flatten them with gymnasium.wrappers.FlattenObservation."
+            )
+        if not isinstance(venv.action_space, spaces.Box):
+            raise ValueError(
+                f"MultiTaskVecEnv needs a continuous Box action space, got {venv.action_space}: VIBMetaSAC is a "
+                "soft actor-critic for continuous actions; use a continuous version of the environment."
+            )
+        self.n_train_tasks = _default_count(venv, n_train_tasks, "default_n_train_tasks", 100)
+        self.n_test_tasks = _default_count(venv, n_test_tasks, "default_n_test_tasks", 30)
+        self.task_seed = task_seed
+        sample = venv.env_method("sample_tasks", self.n_train_tasks + self.n_test_tasks, seed=task_seed, indices=[0])
+        self.tasks: list[Task] = list(sample[0])
+        self.train_task_ids = np.arange(self.n_train_tasks)
+        self.test_task_ids = np.arange(self.n_train_tasks, self.n_train_tasks + self.n_test_tasks)
+        self.obs_dim = int(np.prod(venv.observation_space.shape))
+        self.action_dim = int(np.prod(venv.action_space.shape))
+        self._task_ids = np.full(self.num_envs, -1, dtype=np.int64)
+        self._contexts: list[list[np.ndarray]] = [[] for _ in range(self.num_envs)]
+        self._last_obs: np.ndarray | None = None
+        self._actions: np.ndarray | None = None
+        self.set_task_ids(self.train_task_ids[np.arange(self.num_envs) % self.n_train_tasks])
+
+    @property
+    def train_tasks(self) -> list[Task]:
+        return [self.tasks[i] for i in self.train_task_ids]
+
+    @property
+    def test_tasks(self) -> list[Task]:
+        return [self.tasks[i] for i in self.test_task_ids]
+
+    @property
+    def task_ids(self) -> np.ndarray:
+        """The current task id of every sub-env (a copy)."""
+        return self._task_ids.copy()
+
+    def set_task_ids(self, task_ids: Sequence[int] | np.ndarray, indices: Sequence[int] | None = None) -> None:
+        """Set the task of the given sub-envs (all by default); it takes effect at their next ``reset()``.
+
+        The recorded context of those sub-envs is cleared.
+        """
+        env_indices = list(range(self.num_envs)) if indices is None else [int(i) for i in indices]
+        task_ids = np.asarray(task_ids, dtype=np.int64).reshape(-1)
+        if len(task_ids) != len(env_indices):
+            raise ValueError(f"Got {len(task_ids)} task ids for {len(env_indices)} sub-envs; give one per sub-env.")
+        bad = task_ids[(task_ids < 0) | (task_ids >= len(self.tasks))]
+        if len(bad):
+            raise ValueError(f"Task ids {bad.tolist()} are out of range: valid ids are 0..{len(self.tasks) - 1}.")
+        for env_idx, task_id in zip(env_indices, task_ids):
+            if self._task_ids[env_idx] != task_id:
+                self.venv.env_method("set_task", self.tasks[task_id], indices=[env_idx])
+            self._task_ids[env_idx] = task_id
+            self._contexts[env_idx] = []
+
+    def get_context(self, env_idx: int | None = None) -> np.ndarray | list[np.ndarray]:
+        """Transitions ``[s, a, r, s']`` (one row each) recorded on sub-env ``env_idx`` since its task was set.
+
+        With ``env_idx=None``, a list with one array per sub-env.
+        """
+        if env_idx is None:
+            return [self.get_context(i) for i in range(self.num_envs)]  # type: ignore[misc]
+        rows = self._contexts[env_idx]
+        if not rows:
+            return np.zeros((0, context_width(self.obs_dim, self.action_dim)), dtype=np.float32)
+        return np.stack(rows).astype(np.float32)
+
+    def clear_context(self, env_idx: int | None = None) -> None:
+        for i in range(self.num_envs) if env_idx is None else [env_idx]:
+            self._contexts[i] = []
+
+    def reset(self) -> VecEnvObs:
+        obs = self.venv.reset()
+        self._last_obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        flat_obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
+        if self._last_obs is not None and self._actions is not None:
+            for i in range(self.num_envs):
+                next_obs = infos[i]["terminal_observation"] if dones[i] else flat_obs[i]
+                row = np.concatenate(
+                    [self._last_obs[i], self._actions[i], [rewards[i]], np.asarray(next_obs, np.float32).ravel()]
+                )
+                self._contexts[i].append(row.astype(np.float32))
+        for i, info in enumerate(infos):
+            info["task_id"] = int(self._task_ids[i])
+        self._last_obs = flat_obs
+        return obs, rewards, dones, infos
+
+
+def _default_count(venv: VecEnv, given: int | None, attr: str, fallback: int) -> int:
+    if given is not None:
+        if int(given) < 0:
+            raise ValueError(f"Task counts must be >= 0, got {attr.replace('default_', '')}={given}.")
+        return int(given)
+    try:
+        return int(venv.get_attr(attr, indices=[0])[0])
+    except AttributeError:
+        return fallback
+
+
+def check_vec_env_task_api(venv: VecEnv) -> None:
+    """Raise a TypeError naming the task-API methods that the sub-envs of ``venv`` lack."""
+    missing = [name for name in TASK_API_METHODS if not venv.has_attr(name)]
+    if missing:
+        raise TypeError(
+            f"The environment does not implement the sb3-vib task API: it lacks {', '.join(missing)}. A meta-RL "
+            "env must offer sample_tasks(n, seed), set_task(task) and get_task(); see sb3_vib.envs.TaskEnvMixin "
+            "and the shipped families (e.g. 'PointGoal-v0') for examples."
+        )
+
+
+def find_multitask_wrapper(env: VecEnv | None) -> MultiTaskVecEnv | None:
+    """The MultiTaskVecEnv inside ``env`` (possibly under other VecEnv wrappers), or None."""
+    while env is not None:
+        if isinstance(env, MultiTaskVecEnv):
+            return env
+        env = getattr(env, "venv", None)
+    return None

@@ -1,0 +1,613 @@
+"""VIBMetaSAC: soft actor-critic on a latent task variable inferred by a VIB-regularised context encoder."""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, ClassVar, NamedTuple, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_pkl
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, Schedule, TrainFreq
+from stable_baselines3.common.utils import FloatSchedule, polyak_update
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_vib.buffers import MetaBatch, MultiTaskReplayBuffer
+from sb3_vib.policies import VIBMetaSACPolicy, kl_to_standard_normal
+from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
+
+SelfVIBMetaSAC = TypeVar("SelfVIBMetaSAC", bound="VIBMetaSAC")
+
+
+class Phase(NamedTuple):
+    """One collection phase of an iteration: which tasks, how many steps each, with which z, into which storage."""
+
+    tasks: np.ndarray
+    steps: int
+    posterior: bool  # z ~ q(z|c) from the task's context storage, else z ~ N(0, I)
+    into_context: bool  # the transitions also go to the context storage
+    clear_context: bool  # empty the tasks' context storage first
+
+
+class VIBMetaSAC(OffPolicyAlgorithm):
+    """Meta-RL soft actor-critic with a variational information bottleneck on the task latent z.
+
+    Xiang, Dian, Du, Lv, "Variational Information Bottleneck Regularized Deep Reinforcement Learning for Efficient
+    Robotic Skill Adaptation", Sensors 23(2):762, 2023 (Algorithms 1 and 2): PEARL (Rakelly et al., 2019) with a
+    SAC-v1 critic (twin Q, V and a target V). Meta-trains on the train tasks of a task family; a new task is then
+    solved with no gradient step: collect a little experience, :meth:`adapt` to it, act.
+
+    Defaults are the paper's Table 2 and PEARL's cheetah-vel schedule; examples and tests pass smaller values.
+
+    :param policy: "MlpPolicy" or a VIBMetaSACPolicy subclass
+    :param env: env id, gymnasium env or VecEnv of a task family (sub-envs with the task API); wrapped in a
+        MultiTaskVecEnv unless it already contains one
+    :param learning_rate: learning rate of the actor, and of every group whose own rate is None (3e-4); a
+        float or a schedule of the remaining progress, as in SB3
+    :param critic_learning_rate: learning rate of the twin Q (None: ``learning_rate``)
+    :param value_learning_rate: learning rate of V (None: ``learning_rate``)
+    :param encoder_learning_rate: learning rate of the context encoder E (None: ``learning_rate``)
+    :param buffer_size: RL storage per train task, in transitions
+    :param batch_size: RL batch per task of the meta-batch (256)
+    :param tau: soft update coefficient of the target V (``tau=1`` with ``target_update_interval=1000`` is the
+        hard copy every 1000 steps of Table 2's reading; the default is PEARL's soft update)
+    :param gamma: discount factor gamma (0.99)
+    :param ent_coef: entropy temperature alpha, or "auto" / "auto_<init>" to learn it toward ``target_entropy``
+    :param reward_scale: scale of the reward in J_Q; Table 2's temperature "1/alpha = 5" is PEARL's
+        ``reward_scale=5`` with ``ent_coef=1`` (the default)
+    :param target_entropy: target entropy for ``ent_coef="auto"`` ("auto": -dim(A))
+    :param kl_weight: beta, the weight of KL(q(z|c) || N(0, I)) in J_E (0.1). The KL is summed over the tasks
+        of the meta-batch, as in PEARL, so beta is the weight of each task's KL
+    :param target_kl: I_c, the information constraint E[KL] <= I_c of the paper's Eq. (19): when set, beta is
+        tuned by dual ascent so that the mean KL per task tracks I_c (Table 2: 1.0); None keeps beta fixed
+    :param kl_weight_learning_rate: step size of the dual ascent on log beta (None: ``learning_rate``)
+    :param latent_dim: size of z (5)
+    :param target_update_interval: gradient steps between target-V updates
+    :param meta_batch_size: tasks per gradient step (16)
+    :param context_batch_size: transitions in each task's context batch (100)
+    :param tasks_per_iteration: train tasks collected on per iteration (5)
+    :param initial_steps_per_task: steps collected on every train task with z from the prior before training
+    :param prior_steps: steps per iteration and task with z from the prior, into RL and context storage
+    :param posterior_steps: steps per iteration and task with z from the posterior, into RL storage only
+    :param gradient_steps: gradient steps per iteration (2000)
+    :param use_next_obs_in_context: encode transitions as (s, a, r, s') instead of (s, a, r)
+    :param n_train_tasks: number of train tasks (None: the family's default)
+    :param n_test_tasks: number of held-out test tasks (None: the family's default)
+    :param task_seed: seed of the task sample (the same tasks in every run)
+    :param max_episode_steps: maximum path length (None: the env's TimeLimit)
+    :param policy_mean_reg: weight of the actor's mean regulariser in J_pi (PEARL: 1e-3)
+    :param policy_std_reg: weight of the actor's log-std regulariser in J_pi (PEARL: 1e-3)
+    :param stats_window_size: episodes averaged in the rollout logs
+    :param tensorboard_log: tensorboard log folder (None: no tensorboard)
+    :param policy_kwargs: extra arguments of the policy (``net_arch``, ``encoder_net_arch``, ...)
+    :param verbose: 0 silent, 1 info, 2 debug
+    :param seed: random seed
+    :param device: "cpu", "cuda" or "auto"
+    :param _init_setup_model: build the networks at construction
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": VIBMetaSACPolicy}
+    policy: VIBMetaSACPolicy
+    replay_buffer: MultiTaskReplayBuffer  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        policy: str | type[VIBMetaSACPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 3e-4,
+        critic_learning_rate: float | Schedule | None = None,
+        value_learning_rate: float | Schedule | None = None,
+        encoder_learning_rate: float | Schedule | None = None,
+        buffer_size: int = 100_000,
+        batch_size: int = 256,
+        tau: float = 0.005,
+        gamma: float = 0.99,
+        ent_coef: str | float = 1.0,
+        reward_scale: float = 5.0,
+        target_entropy: str | float = "auto",
+        kl_weight: float = 0.1,
+        target_kl: float | None = None,
+        kl_weight_learning_rate: float | None = None,
+        latent_dim: int = 5,
+        target_update_interval: int = 1,
+        meta_batch_size: int = 16,
+        context_batch_size: int = 100,
+        tasks_per_iteration: int = 5,
+        initial_steps_per_task: int = 2000,
+        prior_steps: int = 400,
+        posterior_steps: int = 600,
+        gradient_steps: int = 2000,
+        use_next_obs_in_context: bool = False,
+        n_train_tasks: int | None = None,
+        n_test_tasks: int | None = None,
+        task_seed: int | None = 0,
+        max_episode_steps: int | None = None,
+        policy_mean_reg: float = 1e-3,
+        policy_std_reg: float = 1e-3,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=0,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=1,
+            gradient_steps=gradient_steps,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+            sde_support=False,
+        )
+        self.critic_learning_rate = critic_learning_rate
+        self.value_learning_rate = value_learning_rate
+        self.encoder_learning_rate = encoder_learning_rate
+        self.ent_coef = ent_coef
+        self.reward_scale = reward_scale
+        self.target_entropy = target_entropy
+        self.kl_weight = kl_weight
+        self.target_kl = target_kl
+        self.kl_weight_learning_rate = kl_weight_learning_rate
+        self.latent_dim = latent_dim
+        self.target_update_interval = target_update_interval
+        self.meta_batch_size = meta_batch_size
+        self.context_batch_size = context_batch_size
+        self.tasks_per_iteration = tasks_per_iteration
+        self.initial_steps_per_task = initial_steps_per_task
+        self.prior_steps = prior_steps
+        self.posterior_steps = posterior_steps
+        self.use_next_obs_in_context = use_next_obs_in_context
+        self.n_train_tasks = n_train_tasks
+        self.n_test_tasks = n_test_tasks
+        self.task_seed = task_seed
+        self.max_episode_steps = max_episode_steps
+        self.policy_mean_reg = policy_mean_reg
+        self.policy_std_reg = policy_std_reg
+        self.iteration = 0
+        self._initial_collection_done = False
+        self.log_ent_coef: th.Tensor | None = None
+        self.log_kl_weight: th.Tensor | None = None
+        if _init_setup_model:
+            self._setup_model()
+
+    # -- setup ---------------------------------------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        self._validate_hyperparameters()
+        if self.env is not None:
+            self.env = self._as_multitask(self.env)
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(
+            self.observation_space,
+            self.action_space,
+            self.lr_schedule,
+            latent_dim=self.latent_dim,
+            use_next_obs_in_context=self.use_next_obs_in_context,
+            **self.policy_kwargs,
+        ).to(self.device)
+        self.actor, self.critic = self.policy.actor, self.policy.critic
+        self._convert_train_freq()
+        self._setup_ent_coef()
+        self._setup_kl_weight()
+        self.replay_buffer = None  # type: ignore[assignment]
+        if self.env is not None:
+            self.replay_buffer = self._make_replay_buffer()
+
+    def _validate_hyperparameters(self) -> None:
+        if not isinstance(self.action_space, spaces.Box):
+            raise ValueError(
+                f"VIBMetaSAC needs a continuous Box action space, got {self.action_space}: it is a soft actor-critic "
+                "for continuous control; use a continuous-action version of the task family."
+            )
+        if not isinstance(self.observation_space, spaces.Box) or len(self.observation_space.shape) != 1:
+            raise ValueError(
+                f"VIBMetaSAC needs a flat Box observation space, got {self.observation_space}: Dict and image "
+                "observations are not supported yet; flatten them with gymnasium.wrappers.FlattenObservation."
+            )
+        sizes = ("batch_size", "meta_batch_size", "context_batch_size", "tasks_per_iteration", "latent_dim",
+                 "buffer_size", "target_update_interval")
+        for name in sizes:
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}.")
+        for name in ("initial_steps_per_task", "prior_steps", "posterior_steps", "gradient_steps"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}.")
+        if self.target_kl is not None and self.target_kl <= 0:
+            raise ValueError(f"target_kl (I_c) must be > 0 nats, got {self.target_kl}; use None to keep beta fixed.")
+        if self.kl_weight < 0:
+            raise ValueError(f"kl_weight (beta) must be >= 0, got {self.kl_weight}.")
+        if self.initial_steps_per_task == 0 and self.prior_steps == 0:
+            raise ValueError("initial_steps_per_task and prior_steps are both 0: the encoder would never get context.")
+        known = set(inspect.signature(self.policy_class.__init__).parameters) - {"self", "observation_space",
+                                                                                  "action_space", "lr_schedule"}
+        own = {"latent_dim", "use_next_obs_in_context"}
+        unknown = sorted(set(self.policy_kwargs) - (known - own))
+        if unknown:
+            hint = " (set it as a VIBMetaSAC argument instead)" if set(unknown) & own else ""
+            raise ValueError(
+                f"Unknown policy_kwargs {unknown}{hint}; {self.policy_class.__name__} accepts {sorted(known - own)}."
+            )
+
+    def _as_multitask(self, env: VecEnv) -> VecEnv:
+        """Wrap ``env`` in a MultiTaskVecEnv (unless it has one) and check the schedule against its tasks."""
+        wrapper = find_multitask_wrapper(env)
+        if wrapper is None:
+            wrapper = MultiTaskVecEnv(env, self.n_train_tasks, self.n_test_tasks, self.task_seed)
+            env = wrapper
+        for name in ("n_train_tasks", "n_test_tasks"):
+            given, actual = getattr(self, name), getattr(wrapper, name)
+            if given is not None and given != actual:
+                raise ValueError(f"{name}={given} differs from the given MultiTaskVecEnv's {actual}; pass one of them.")
+            setattr(self, name, actual)
+        self.task_seed = wrapper.task_seed
+        if self.meta_batch_size > wrapper.n_train_tasks:
+            raise ValueError(
+                f"meta_batch_size={self.meta_batch_size} exceeds n_train_tasks={wrapper.n_train_tasks}: a meta-batch "
+                "holds distinct train tasks; lower meta_batch_size or raise n_train_tasks."
+            )
+        if self.max_episode_steps is None:
+            specs = env.get_attr("spec", indices=[0])
+            horizon = getattr(specs[0], "max_episode_steps", None)
+            if horizon is None:
+                raise ValueError(
+                    "The env has no TimeLimit, so VIBMetaSAC cannot know the maximum path length: register it with "
+                    "max_episode_steps, wrap it in gymnasium.wrappers.TimeLimit, or pass max_episode_steps."
+                )
+            self.max_episode_steps = int(horizon)
+        self._check_context_supply()
+        return env
+
+    def _check_context_supply(self) -> None:
+        supply = max(self.initial_steps_per_task, self.prior_steps)
+        if self.context_batch_size > max(supply, 1) * 10:
+            raise ValueError(
+                f"context_batch_size={self.context_batch_size} is far above the {supply} context transitions that "
+                "collection gives a task (max(initial_steps_per_task, prior_steps)); lower context_batch_size."
+            )
+
+    @property
+    def task_env(self) -> MultiTaskVecEnv:
+        wrapper = find_multitask_wrapper(self.env)
+        if wrapper is None:
+            raise RuntimeError("This model has no environment: pass env= to load() or call set_env(env) first.")
+        return wrapper
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(self._as_multitask(self._wrap_env(env, self.verbose)), force_reset=force_reset)
+
+    def _round_up_to_episodes(self, steps: int) -> int:
+        assert self.max_episode_steps is not None
+        return -(-steps // self.max_episode_steps) * self.max_episode_steps
+
+    def _make_replay_buffer(self) -> MultiTaskReplayBuffer:
+        assert self.n_train_tasks is not None
+        context_size = self._round_up_to_episodes(max(self.initial_steps_per_task, self.prior_steps))
+        per_iteration = self._round_up_to_episodes(self.initial_steps_per_task) + self._round_up_to_episodes(
+            self.prior_steps
+        ) + self._round_up_to_episodes(self.posterior_steps)
+        if self.buffer_size < per_iteration:
+            raise ValueError(
+                f"buffer_size={self.buffer_size} per task is below the {per_iteration} steps a task may get in one "
+                "iteration (initial + prior + posterior, in whole episodes); raise buffer_size."
+            )
+        return MultiTaskReplayBuffer(
+            self.n_train_tasks,
+            self.buffer_size,
+            int(np.prod(self.observation_space.shape)),  # type: ignore[arg-type]
+            int(np.prod(self.action_space.shape)),  # type: ignore[arg-type]
+            context_size,
+            self.device,
+        )
+
+    def _setup_ent_coef(self) -> None:
+        self.target_entropy_value = (
+            -float(np.prod(self.action_space.shape)) if self.target_entropy == "auto" else float(self.target_entropy)  # type: ignore[arg-type]
+        )
+        if isinstance(self.ent_coef, str) and self.ent_coef.startswith("auto"):
+            init = float(self.ent_coef.split("_")[1]) if "_" in self.ent_coef else 1.0
+            if init <= 0:
+                raise ValueError(f"The initial ent_coef of '{self.ent_coef}' must be > 0.")
+            self.log_ent_coef = th.log(th.ones(1, device=self.device) * init).requires_grad_(True)
+            self.ent_coef_optimizer = th.optim.Adam([self.log_ent_coef], lr=self.lr_schedule(1))
+        else:
+            self.ent_coef_tensor = th.tensor(float(self.ent_coef), device=self.device)
+
+    def _setup_kl_weight(self) -> None:
+        self.kl_weight_tensor = th.tensor(float(self.kl_weight), device=self.device)
+        if self.target_kl is not None:
+            init = max(float(self.kl_weight), 1e-8)
+            self.log_kl_weight = th.log(th.ones(1, device=self.device) * init).requires_grad_(True)
+            lr = self.kl_weight_learning_rate if self.kl_weight_learning_rate is not None else self.lr_schedule(1)
+            self.kl_weight_optimizer = th.optim.Adam([self.log_kl_weight], lr=lr)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "actor", "critic", "ent_coef_tensor", "kl_weight_tensor",
+                "log_ent_coef", "log_kl_weight"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts = ["policy", "actor.optimizer", "critic.optimizer", "policy.value_optimizer",
+                       "policy.encoder_optimizer"]
+        variables = []
+        if self.log_ent_coef is not None:
+            state_dicts.append("ent_coef_optimizer")
+            variables.append("log_ent_coef")
+        if self.log_kl_weight is not None:
+            state_dicts.append("kl_weight_optimizer")
+            variables.append("log_kl_weight")
+        return state_dicts, variables
+
+    # -- collection (Algorithm 1, PEARL's schedule) ----------------------------------------------------------------
+    def collect_rollouts(  # type: ignore[override]
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: ActionNoise | None = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        """One iteration of data collection: on the first call ``initial_steps_per_task`` on every train task with
+        z from the prior; then, on ``tasks_per_iteration`` random train tasks, each with its context storage
+        cleared, ``prior_steps`` with z ~ N(0, I) (RL and context storage) and ``posterior_steps`` with
+        z ~ q(z|c) re-inferred after every episode (RL storage only)."""
+        self.policy.set_training_mode(False)
+        callback.on_rollout_start()
+        start_steps, start_episodes = self.num_timesteps, self._episode_num
+        train_ids = self.task_env.train_task_ids
+        plan: list[Phase] = []
+        if not self._initial_collection_done:
+            plan += [Phase(chunk, self.initial_steps_per_task, False, True, False) for chunk in self._chunks(train_ids)]
+        replace = self.tasks_per_iteration > len(train_ids)
+        for chunk in self._chunks(np.random.choice(train_ids, self.tasks_per_iteration, replace=replace)):
+            plan += [Phase(chunk, self.prior_steps, False, True, True), Phase(chunk, self.posterior_steps, True, False, False)]
+        continue_training = True
+        for phase in plan:
+            if phase.clear_context:
+                self.replay_buffer.clear_context(phase.tasks)
+            continue_training = self._collect_on_tasks(phase, callback)
+            if not continue_training or self.num_timesteps >= self._total_timesteps:
+                break
+        self._initial_collection_done = True
+        self.iteration += 1
+        callback.on_rollout_end()
+        if log_interval is not None and self.iteration % log_interval == 0:
+            self.logger.record("rollout/iteration", self.iteration)
+            self.dump_logs()
+        return RolloutReturn(self.num_timesteps - start_steps, self._episode_num - start_episodes, continue_training)
+
+    def _chunks(self, task_ids: np.ndarray) -> list[np.ndarray]:
+        return [task_ids[i : i + self.n_envs] for i in range(0, len(task_ids), self.n_envs)]
+
+    def _sample_latents(self, task_ids: np.ndarray, posterior: bool) -> th.Tensor:
+        """z ~ N(0, I), or z ~ q(z|c) from a context batch of each task's context storage."""
+        if not posterior:
+            return th.randn((len(task_ids), self.latent_dim), device=self.device)
+        with th.no_grad():
+            mean, var = self.policy.encoder(self._context(self.replay_buffer.sample_context(task_ids, self.context_batch_size)))
+        return mean + var.sqrt() * th.randn_like(var)
+
+    def _context(self, batch: MetaBatch) -> th.Tensor:
+        return self.policy.context_features(batch.observations, batch.actions, batch.rewards, batch.next_observations)
+
+    def _collect_on_tasks(self, phase: Phase, callback: BaseCallback) -> bool:
+        """Run whole episodes on ``phase.tasks`` (one per sub-env; spare sub-envs run but store nothing) until
+        each has at least ``phase.steps`` transitions; store them, re-drawing z after every episode."""
+        tasks, steps, posterior = phase.tasks, phase.steps, phase.posterior
+        if steps <= 0 or len(tasks) == 0:
+            return True
+        env = self.task_env
+        active = np.arange(self.n_envs) < len(tasks)
+        env_tasks = np.resize(tasks, self.n_envs)
+        env.set_task_ids(env_tasks)
+        obs = self.env.reset()  # type: ignore[union-attr]
+        z = self._sample_latents(env_tasks, posterior)
+        counts = np.zeros(self.n_envs, dtype=np.int64)
+        finished = ~active
+        while not finished.all():
+            self.policy.set_latent(z)
+            actions, _ = self.policy.predict(obs, deterministic=False)
+            new_obs, rewards, dones, infos = self.env.step(actions)  # type: ignore[union-attr]
+            self.num_timesteps += self.n_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            next_obs = np.array(new_obs, dtype=np.float32, copy=True)
+            terminated = np.zeros(self.n_envs, dtype=np.float32)
+            for i in np.flatnonzero(dones):
+                next_obs[i] = infos[i]["terminal_observation"]
+                terminated[i] = float(not infos[i].get("TimeLimit.truncated", False))
+            self.replay_buffer.add(
+                env_tasks[active], obs[active], self.policy.scale_action(actions)[active], rewards[active],
+                next_obs[active], terminated[active], to_context=phase.into_context,
+            )
+            counts += 1
+            obs = new_obs
+            ended = np.flatnonzero(dones)
+            if len(ended):
+                self._episode_num += int(dones[active].sum())
+                finished |= dones & (counts >= steps)
+                z = z.clone()
+                z[ended] = self._sample_latents(env_tasks[ended], posterior)
+            if self.num_timesteps >= self._total_timesteps:
+                return True
+        return True
+
+    # -- training ------------------------------------------------------------------------------------------------
+    def _learning_rate_groups(self) -> list[tuple[str, th.optim.Optimizer, Schedule]]:
+        def schedule(value: float | Schedule | None) -> Schedule:
+            if value is None:
+                return self.lr_schedule
+            return value if callable(value) else FloatSchedule(value)
+
+        return [
+            ("actor", self.actor.optimizer, self.lr_schedule),
+            ("critic", self.critic.optimizer, schedule(self.critic_learning_rate)),
+            ("value", self.policy.value_optimizer, schedule(self.value_learning_rate)),
+            ("encoder", self.policy.encoder_optimizer, schedule(self.encoder_learning_rate)),
+        ]
+
+    def _update_learning_rates(self) -> None:
+        for name, optimizer, schedule in self._learning_rate_groups():
+            lr = schedule(self._current_progress_remaining)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            self.logger.record(f"train/learning_rate_{name}", lr)
+
+    def _sample_meta_batch(self) -> np.ndarray:
+        """``meta_batch_size`` distinct train tasks among those with data (with replacement if fewer have any)."""
+        buffer = self.replay_buffer
+        ready = np.flatnonzero((buffer.sizes > 0) & (buffer.context_sizes > 0))
+        return np.random.choice(ready, self.meta_batch_size, replace=len(ready) < self.meta_batch_size)
+
+    def train(self, gradient_steps: int, batch_size: int = 256) -> None:
+        """``gradient_steps`` updates of E, Q, V and pi, each over a meta-batch of tasks in one batched pass."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rates()
+        stats: dict[str, list[th.Tensor]] = {}
+        for _ in range(gradient_steps):
+            task_ids = self._sample_meta_batch()
+            context = self._context(self.replay_buffer.sample_context(task_ids, self.context_batch_size))
+            batch = self.replay_buffer.sample(task_ids, batch_size)
+            for key, value in self._gradient_step(context, batch).items():
+                stats.setdefault(key, []).append(value)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in stats.items():
+            self.logger.record(f"train/{key}", th.stack(values).mean().item())
+
+    def _gradient_step(self, context: th.Tensor, batch: MetaBatch) -> dict[str, th.Tensor]:
+        policy, n_tasks, n = self.policy, batch.observations.shape[0], batch.observations.shape[1]
+        flat = lambda x: x.reshape(n_tasks * n, *x.shape[2:])  # noqa: E731
+        obs, actions, next_obs = flat(batch.observations), flat(batch.actions), flat(batch.next_observations)
+        rewards, dones = flat(batch.rewards).unsqueeze(-1), flat(batch.dones).unsqueeze(-1)
+
+        # Posterior q(z|c) of each task and z ~ q by reparameterisation, one z per task over its RL batch
+        mean, var = policy.encoder(context)
+        z = (mean + var.sqrt() * th.randn_like(var)).repeat_interleave(n, dim=0)
+        obs_z, obs_z_detached = policy.obs_z(obs, z), policy.obs_z(obs, z.detach())
+
+        # J_Q and J_E = J_Q + beta KL(q(z|c) || N(0, I)): the encoder learns from these two only
+        with th.no_grad():
+            q_backup = self.reward_scale * rewards + self.gamma * (1.0 - dones) * policy.value_target(
+                policy.obs_z(next_obs, z)
+            )
+        q_values = policy.critic(obs_z, actions)
+        critic_loss = th.stack([0.5 * (q - q_backup).pow(2).mean() for q in q_values]).mean()  # J_Q
+        kl = kl_to_standard_normal(mean, var)  # one KL per task
+        beta = self.log_kl_weight.exp().detach() if self.log_kl_weight is not None else self.kl_weight_tensor
+        encoder_loss = critic_loss + beta * kl.sum()  # J_E (KL summed over the meta-batch, as PEARL)
+        policy.encoder_optimizer.zero_grad()
+        self.critic.optimizer.zero_grad()
+        encoder_loss.backward()
+        self.critic.optimizer.step()
+        policy.encoder_optimizer.step()
+
+        # Actor and V see z.detach()
+        mean_actions, log_std, _ = self.actor.get_action_dist_params(obs_z_detached)
+        new_actions, log_prob = self.actor.action_dist.log_prob_from_params(mean_actions, log_std)
+        log_prob = log_prob.reshape(-1, 1)
+        alpha = self.log_ent_coef.exp().detach() if self.log_ent_coef is not None else self.ent_coef_tensor
+        self.critic.requires_grad_(False)
+        min_q_new = th.min(*self.critic(obs_z_detached, new_actions))
+        self.critic.requires_grad_(True)
+
+        # J_V = 0.5 (V(s, z) - (min_i Q_i(s, a~, z) - alpha log pi(a~|s, z)))^2
+        value_loss = 0.5 * (policy.value_net(obs_z_detached) - (min_q_new - alpha * log_prob).detach()).pow(2).mean()
+        policy.value_optimizer.zero_grad()
+        value_loss.backward()
+        policy.value_optimizer.step()
+
+        # J_pi = alpha log pi(a~|s, z) - min_i Q_i(s, a~, z), plus PEARL's mean and log-std regularisers
+        actor_loss = (alpha * log_prob - min_q_new).mean()
+        actor_loss = actor_loss + self.policy_mean_reg * mean_actions.pow(2).mean() + self.policy_std_reg * log_std.pow(
+            2
+        ).mean()
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+
+        stats = {"critic_loss": critic_loss.detach(), "value_loss": value_loss.detach(),
+                 "actor_loss": actor_loss.detach(), "encoder_loss": encoder_loss.detach(), "kl": kl.mean().detach(),
+                 "kl_weight": beta.reshape(()), "ent_coef": alpha.reshape(()),
+                 "z_posterior_std": var.sqrt().mean().detach()}
+        stats.update(self._update_temperatures(log_prob.detach(), kl.detach()))
+        if (self._n_updates + 1) % self.target_update_interval == 0:
+            polyak_update(policy.value_net.parameters(), policy.value_target.parameters(), self.tau)
+        self._n_updates += 1
+        return stats
+
+    def _update_temperatures(self, log_prob: th.Tensor, kl: th.Tensor) -> dict[str, th.Tensor]:
+        """alpha toward the target entropy (``ent_coef="auto"``) and beta by dual ascent on E[KL] = I_c."""
+        stats = {}
+        if self.log_ent_coef is not None:
+            ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy_value)).mean()
+            self.ent_coef_optimizer.zero_grad()
+            ent_coef_loss.backward()
+            self.ent_coef_optimizer.step()
+            stats["ent_coef_loss"] = ent_coef_loss.detach()
+        if self.log_kl_weight is not None:
+            assert self.target_kl is not None
+            kl_weight_loss = -(self.log_kl_weight * (kl.mean() - self.target_kl)).sum()
+            self.kl_weight_optimizer.zero_grad()
+            kl_weight_loss.backward()
+            self.kl_weight_optimizer.step()
+        return stats
+
+    def learn(  # type: ignore[override]
+        self: SelfVIBMetaSAC,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "VIBMetaSAC",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfVIBMetaSAC:
+        """Meta-train for ``total_timesteps`` env steps (all tasks together); ``log_interval`` counts iterations."""
+        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+
+    # -- adaptation ----------------------------------------------------------------------------------------------
+    def adapt(self, context: Any, env_indices: Any = None, sample: bool = False) -> th.Tensor:
+        """Infer q(z|c) from ``context`` and condition :meth:`predict` on it; no gradient step (see
+        :meth:`VIBMetaSACPolicy.adapt`). ``context`` is an array of transitions ``[s, a, r, s']`` (actions in env
+        units), e.g. ``MultiTaskVecEnv.get_context(i)``, or a list of them, one per sub-env."""
+        return self.policy.adapt(context, env_indices=env_indices, sample=sample)
+
+    def reset_latent(self, n_envs: int = 1) -> None:
+        """Forget any adaptation: act on the prior mean again."""
+        self.policy.reset_latent(n_envs)
+
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """Load a MultiTaskReplayBuffer saved with :meth:`save_replay_buffer`, checking it fits this model."""
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, MultiTaskReplayBuffer):
+            raise TypeError(f"{path} holds a {type(buffer).__name__}, not a MultiTaskReplayBuffer of VIBMetaSAC.")
+        expected = (self.n_train_tasks, int(np.prod(self.observation_space.shape)), int(np.prod(self.action_space.shape)))  # type: ignore[arg-type]
+        if (buffer.n_tasks, buffer.obs_dim, buffer.action_dim) != expected:
+            raise ValueError(
+                f"The replay buffer in {path} has (n_tasks, obs_dim, action_dim) = "
+                f"{(buffer.n_tasks, buffer.obs_dim, buffer.action_dim)}, but this model has {expected}."
+            )
+        buffer.device = self.device
+        self.replay_buffer = buffer
+        self._initial_collection_done = bool((buffer.sizes > 0).any())
+
