@@ -1,0 +1,190 @@
+"""Default VIBMetaSAC hyperparameters per task family, after PEARL's per-environment configs.
+
+``PRESETS[env_id]`` is a dict of ``VIBMetaSAC`` constructor keyword arguments plus ``n_timesteps``, the total
+``learn()`` budget (pop it before constructing; the zoo config mirrors these entries)::
+
+    kwargs = get_preset("HalfCheetahVel-v0")
+    n_timesteps = kwargs.pop("n_timesteps")
+    model = VIBMetaSAC("MlpPolicy", "HalfCheetahVel-v0", **kwargs)
+    model.learn(n_timesteps)
+
+PEARL's names (rlkit ``configs/default.py`` and ``configs/<env>.json`` of github.com/katerakelly/oyster) map as:
+``num_initial_steps`` -> ``initial_steps_per_task``, ``num_steps_prior`` -> ``prior_steps``,
+``num_extra_rl_steps_posterior`` -> ``posterior_steps``, ``num_tasks_sample`` -> ``tasks_per_iteration``,
+``num_train_steps_per_itr`` -> ``gradient_steps``, ``meta_batch`` -> ``meta_batch_size``, ``embedding_batch_size``
+-> ``context_batch_size``, ``kl_lambda`` -> ``kl_weight``; ``reward_scale`` keeps its name. PEARL's defaults, used
+where its per-env file is silent: meta_batch 16, num_tasks_sample 5, num_train_steps_per_itr 2000,
+embedding_batch_size 64, reward_scale 5, kl_lambda 0.1, num_iterations 500. ``n_timesteps`` is PEARL's budget:
+``n_train_tasks * initial_steps_per_task + iterations * tasks_per_iteration * (prior_steps + posterior_steps)``.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+
+def _pearl_budget(kwargs: dict[str, Any], iterations: int = 500) -> int:
+    """PEARL's environment steps for ``iterations`` iterations (its default ``num_iterations`` is 500)."""
+    per_iteration = kwargs["tasks_per_iteration"] * (kwargs["prior_steps"] + kwargs.get("posterior_steps", 0))
+    return kwargs["n_train_tasks"] * kwargs["initial_steps_per_task"] + iterations * per_iteration
+
+
+def _preset(iterations: int = 500, **overrides: Any) -> dict[str, Any]:
+    """PEARL's defaults, with a family's overrides, plus its ``n_timesteps``."""
+    kwargs: dict[str, Any] = {
+        "initial_steps_per_task": 2000,
+        "prior_steps": 400,
+        "posterior_steps": 400,
+        "tasks_per_iteration": 5,
+        "gradient_steps": 2000,
+        "meta_batch_size": 16,
+        "context_batch_size": 64,
+        "kl_weight": 0.1,
+        "reward_scale": 5.0,
+        "use_next_obs_in_context": False,
+        **overrides,
+    }
+    kwargs["n_timesteps"] = _pearl_budget(kwargs, iterations)
+    return kwargs
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # PEARL point-robot.json (its default num_iterations; reward_scale 100 for rewards of size ~1)
+    "PointGoal-v0": _preset(
+        n_train_tasks=80,
+        n_test_tasks=20,
+        initial_steps_per_task=200,
+        prior_steps=200,
+        posterior_steps=200,
+        gradient_steps=1000,
+        reward_scale=100.0,
+    ),
+    # PEARL sparse-point-robot.json; its 900 num_steps_posterior (into both buffers) become posterior_steps (RL
+    # buffer only, our schedule's), and its discount 0.9 is gamma
+    "PointGoalSparse-v0": _preset(
+        n_train_tasks=80,
+        n_test_tasks=20,
+        initial_steps_per_task=200,
+        tasks_per_iteration=10,
+        prior_steps=100,
+        posterior_steps=900,
+        gradient_steps=1000,
+        context_batch_size=1024,
+        reward_scale=100.0,
+        kl_weight=1.0,
+        gamma=0.9,
+    ),
+    # PEARL cheetah-vel.json
+    "HalfCheetahVel-v0": _preset(
+        n_train_tasks=100,
+        n_test_tasks=30,
+        prior_steps=400,
+        posterior_steps=600,
+        context_batch_size=100,
+    ),
+    # PEARL cheetah-dir.json
+    "HalfCheetahFwdBack-v0": _preset(
+        n_train_tasks=2,
+        n_test_tasks=2,
+        meta_batch_size=4,
+        prior_steps=1000,
+        posterior_steps=1000,
+        context_batch_size=256,
+    ),
+    # not in PEARL: its walker-rand-params.json schedule, with the reward-family context (s, a, r)
+    "Walker2dVel-v0": _preset(
+        n_train_tasks=100,
+        n_test_tasks=30,
+        meta_batch_size=10,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=100,
+    ),
+    # PEARL ant-dir.json (its forward / backward ant)
+    "AntFwdBack-v0": _preset(
+        n_train_tasks=2,
+        n_test_tasks=2,
+        meta_batch_size=4,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=256,
+    ),
+    # not in PEARL (continuous directions): its ant-goal.json schedule for the same robot and task count
+    "AntDir-v0": _preset(
+        n_train_tasks=100,
+        n_test_tasks=30,
+        meta_batch_size=10,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=256,
+        kl_weight=1.0,
+    ),
+    # PEARL ant-goal.json (PEARL trains on 150 tasks; the paper's split is 100 / 30)
+    "AntGoal-v0": _preset(
+        n_train_tasks=100,
+        n_test_tasks=30,
+        meta_batch_size=10,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=256,
+        kl_weight=1.0,
+    ),
+    # PEARL humanoid-dir.json
+    "HumanoidDir-v0": _preset(
+        n_train_tasks=100,
+        n_test_tasks=30,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=256,
+    ),
+    # PEARL hopper_rand_params.json
+    "HopperParams-v0": _preset(
+        n_train_tasks=40,
+        n_test_tasks=10,
+        use_next_obs_in_context=True,
+        meta_batch_size=10,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=100,
+    ),
+    # PEARL walker_rand_params.json
+    "Walker2dParams-v0": _preset(
+        n_train_tasks=40,
+        n_test_tasks=10,
+        use_next_obs_in_context=True,
+        meta_batch_size=10,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=100,
+    ),
+    # not in PEARL: its walker_rand_params.json settings on the Ant
+    "AntParams-v0": _preset(
+        n_train_tasks=40,
+        n_test_tasks=10,
+        use_next_obs_in_context=True,
+        meta_batch_size=10,
+        prior_steps=400,
+        posterior_steps=600,
+        gradient_steps=4000,
+        context_batch_size=100,
+    ),
+}
+
+
+def get_preset(env_id: str) -> dict[str, Any]:
+    """A copy of the default VIBMetaSAC keyword arguments (and ``n_timesteps``) for ``env_id``.
+
+    :raises KeyError: for an id without a preset; the message lists the known ids
+    """
+    try:
+        return copy.deepcopy(PRESETS[env_id])
+    except KeyError:
+        raise KeyError(f"No VIBMetaSAC preset for {env_id!r}; known ids: {', '.join(sorted(PRESETS))}") from None
