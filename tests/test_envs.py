@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import inspect
 import json
 import pickle
 
@@ -283,3 +284,69 @@ def test_presets():
         assert get_preset(env_id)["n_train_tasks"] > 0  # a copy
     with pytest.raises(KeyError, match="HalfCheetahVel-v0"):
         get_preset("CartPole-v1")
+
+
+def test_presets_are_vib_meta_sac_arguments():
+    from sb3_vib import VIBMetaSAC
+
+    parameters = inspect.signature(VIBMetaSAC.__init__).parameters
+    for env_id in ENV_SPECS:
+        unknown = set(get_preset(env_id)) - {"n_timesteps"} - set(parameters)
+        assert not unknown, f"{env_id}: {unknown}"
+
+
+# --- vectorised and learning use ----------------------------------------------------------------------------------
+
+
+def _make_hopper_params() -> gym.Env:
+    return gym.make("HopperParams-v0")
+
+
+@pytest.mark.slow
+def test_subproc_vec_env_carries_tasks():
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    tasks = _make_hopper_params().unwrapped.sample_tasks(2, seed=6)
+    vec_env = SubprocVecEnv([_make_hopper_params, _make_hopper_params])
+    try:
+        for index, task in enumerate(tasks):
+            vec_env.env_method("set_task", task, indices=[index])
+        vec_env.seed(0)
+        vec_env.reset()
+        assert vec_env.env_method("get_task") == tasks
+        actions = np.full((2, *vec_env.action_space.shape), 0.5, dtype=np.float32)
+        next_obs = vec_env.step(actions)[0]
+    finally:
+        vec_env.close()
+    for index, task in enumerate(tasks):
+        local = _make_hopper_params()
+        local.unwrapped.set_task(task)
+        local.reset(seed=index)  # SB3 seeds sub-env i with seed + i
+        np.testing.assert_array_equal(local.step(actions[index])[0], next_obs[index])
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
+def test_short_vib_meta_sac_run(env_id):
+    """A few hundred steps of VIBMetaSAC: initial collection on 2 tasks, then 3 iterations of the schedule."""
+    from sb3_vib import VIBMetaSAC
+
+    model = VIBMetaSAC(
+        "MlpPolicy",
+        env_id,
+        initial_steps_per_task=50,
+        prior_steps=50,
+        posterior_steps=50,
+        tasks_per_iteration=1,
+        gradient_steps=2,
+        n_train_tasks=2,
+        n_test_tasks=2,
+        meta_batch_size=2,
+        batch_size=32,
+        context_batch_size=16,
+        buffer_size=1_000,
+        use_next_obs_in_context=get_preset(env_id)["use_next_obs_in_context"],
+        policy_kwargs=dict(net_arch=[32, 32], encoder_net_arch=[32, 32]),
+        seed=0,
+    )
+    model.learn(400)
+    assert model.num_timesteps >= 400
