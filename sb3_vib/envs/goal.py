@@ -15,7 +15,8 @@ class AntGoalEnv(TaskRewardMixin, AntEnv):
     """Ant (gymnasium v5) that must walk to a goal position it does not observe (PEARL's ant-goal).
 
     - Reward: ``r = -(|x - g_x| + |y - g_y|) + 1 * healthy - 0.5 |a|^2 - 5e-4 |clip(cfrc_ext, -1, 1)|^2``, the
-      L1 distance of the torso to the goal (PEARL's choice) plus gymnasium's Ant terms.
+      L1 distance of the torso to the goal (PEARL's choice) plus gymnasium's Ant terms, as in the other Ant
+      families (PEARL's ant-goal weighted ``|a|^2`` by 0.1 and had no healthy bonus).
     - Task: ``{"goal": [g_x, g_y]}`` uniform in the disk of radius 3 (angle ~ U(0, 2 pi), radius ``3 sqrt(U(0, 1))``).
       Default split: 100 train / 30 test tasks.
     - Observation: 29-dim ``(qpos, qvel)``: the torso's x-y position is observed (the reward depends on it, so a
