@@ -109,8 +109,13 @@ class MultiTaskReplayBuffer:
         task_ids = np.asarray(task_ids, dtype=np.int64).reshape(-1)
         rank = _rank_within_task(task_ids)
         slots = (self.pos[task_ids] + rank) % self.buffer_size
-        values = {"observations": obs, "actions": actions, "rewards": rewards, "next_observations": next_obs,
-                  "dones": dones}
+        values = {
+            "observations": obs,
+            "actions": actions,
+            "rewards": rewards,
+            "next_observations": next_obs,
+            "dones": dones,
+        }
         for key in FIELDS:
             self._arrays[key][task_ids, slots] = np.asarray(values[key], dtype=np.float32).reshape(
                 self._arrays[key][task_ids, slots].shape
@@ -161,7 +166,7 @@ class MultiTaskReplayBuffer:
         task_ids = np.asarray(task_ids, dtype=np.int64)
         self._check_nonempty(task_ids, self.context_sizes, "context")
         assert self._context_index is not None
-        picks = (np.random.random_sample((len(task_ids), batch_size)) * self.context_sizes[task_ids, None])
+        picks = np.random.random_sample((len(task_ids), batch_size)) * self.context_sizes[task_ids, None]
         slots = self._context_index[task_ids[:, None], picks.astype(np.int64)]
         return self._gather(task_ids, slots)
 
@@ -172,7 +177,9 @@ class MultiTaskReplayBuffer:
         state["device"] = str(self.device)
         if arrays is not None:
             assert index is not None
-            state["_stored"] = {k: [a[t, : self.sizes[t]].copy() for t in range(self.n_tasks)] for k, a in arrays.items()}
+            state["_stored"] = {
+                k: [a[t, : self.sizes[t]].copy() for t in range(self.n_tasks)] for k, a in arrays.items()
+            }
             state["_stored_context"] = [index[t, : self.context_sizes[t]].copy() for t in range(self.n_tasks)]
         return state
 

@@ -110,6 +110,7 @@ def evaluate_adaptation(
     task_ids: Sequence[int] | None = None,
     tasks: str = "test",
     seed: int | None = None,
+    sample_latent: bool = True,
 ) -> AdaptationResult:
     """Algorithm 2 on held-out tasks: per task, an episode on the prior, then after every episode the posterior of
     all the task's transitions so far; no gradient step, and no parameter changes (checked).
@@ -118,8 +119,9 @@ def evaluate_adaptation(
     :param env: env id, gym env or VecEnv of the family (None: the model's env); with several sub-envs, tasks
         run in parallel
     :param n_episodes: episodes per task (the first on the prior)
-    :param deterministic: deterministic actions, acting on the posterior mean; else sampled actions on a sample
-        of the posterior
+    :param deterministic: deterministic actions (the policy's mean action)
+    :param sample_latent: act on a sample z ~ q(z|c) drawn once per episode, as PEARL does (posterior
+        sampling: the first episode explores with a z from the prior); False acts on the mean, z = 0 first
     :param n_tasks: only the first ``n_tasks`` of the chosen tasks
     :param task_ids: explicit task ids (overrides ``tasks``)
     :param tasks: "test" (held-out tasks, the default) or "train"
@@ -144,24 +146,27 @@ def evaluate_adaptation(
     for start in range(0, len(ids), n_envs):
         chunk = ids[start : start + n_envs]
         rows = slice(start, start + len(chunk))
-        returns[rows], lengths[rows] = _adapt_on_tasks(model, wrapper, chunk, n_episodes, deterministic)
+        returns[rows], lengths[rows] = _adapt_on_tasks(model, wrapper, chunk, n_episodes, deterministic, sample_latent)
     model.policy.reset_latent()
-    if any(not th.equal(a, b) for a, b in zip(before, parameter_fingerprint(model))):
+    if any(not th.equal(a, b) for a, b in zip(before, parameter_fingerprint(model), strict=True)):
         raise RuntimeError("A parameter changed during meta-test; evaluate_adaptation must not train the model.")
     return AdaptationResult(ids, returns, lengths, [wrapper.tasks[i] for i in ids])
 
 
 def _adapt_on_tasks(
-    model: VIBMetaSAC, env: MultiTaskVecEnv, chunk: np.ndarray, n_episodes: int, deterministic: bool
+    model: VIBMetaSAC, env: MultiTaskVecEnv, chunk: np.ndarray, n_episodes: int, deterministic: bool, sample: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run ``n_episodes`` on each task of ``chunk`` (one per sub-env), re-inferring z after each episode."""
     n_envs, n = env.num_envs, len(chunk)
     env.set_task_ids(np.resize(chunk, n_envs))
     policy = model.policy
     policy.reset_latent(n_envs)
+    empty = np.zeros((0, 2 * env.obs_dim + env.action_dim + 1), dtype=np.float32)
     contexts: list[list[np.ndarray]] = [[] for _ in range(n_envs)]
     returns, lengths = np.zeros((n, n_episodes)), np.zeros((n, n_episodes), dtype=np.int64)
     for episode in range(n_episodes):
+        if sample or episode > 0:
+            policy.adapt([np.stack(c) if c else empty for c in contexts], sample=sample)
         obs = env.reset()
         running = np.ones(n_envs, dtype=bool)
         while running[:n].any():
@@ -175,6 +180,4 @@ def _adapt_on_tasks(
                     lengths[i, episode] += 1
             running &= ~dones
             obs = new_obs
-        if episode + 1 < n_episodes:
-            policy.adapt([np.stack(c) for c in contexts], sample=not deterministic)
     return returns, lengths

@@ -200,8 +200,9 @@ class VIBMetaSACPolicy(BasePolicy):
         full, short = 2 * self.obs_dim + self.action_dim + 1, self.obs_dim + self.action_dim + 1
         if array.ndim != 2 or array.shape[1] not in (full, short):
             raise ValueError(
-                f"A context must be a 2-D array of transitions, one row [s, a, r, s'] of width {full} (obs {self.obs_dim}"
-                f" + action {self.action_dim} + reward 1 + next obs {self.obs_dim}) or [s, a, r] of width {short}; "
+                f"A context must be a 2-D array of transitions, one row [s, a, r, s'] of width {full} "
+                f"(obs {self.obs_dim} + action {self.action_dim} + reward 1 + next obs {self.obs_dim}) "
+                f"or [s, a, r] of width {short}; "
                 f"got shape {array.shape}. MultiTaskVecEnv.get_context(env_idx) returns the right format."
             )
         if array.shape[1] == short and self.use_next_obs_in_context:
@@ -251,7 +252,7 @@ class VIBMetaSACPolicy(BasePolicy):
         contexts = [context] if isinstance(context, np.ndarray | th.Tensor) else list(context)
         if not contexts:
             raise ValueError("adapt() got an empty list of contexts; pass one context per sub-env.")
-        means, variances = zip(*(self.encoder(self.context_from_array(c).unsqueeze(0)) for c in contexts))
+        means, variances = zip(*(self.encoder(self.context_from_array(c).unsqueeze(0)) for c in contexts), strict=True)
         mean, var = th.cat(means), th.cat(variances)
         z = mean + var.sqrt() * th.randn_like(var) if sample else mean
         if env_indices is None:
@@ -289,6 +290,8 @@ class VIBMetaSACPolicy(BasePolicy):
         return self._predict(obs, deterministic=deterministic)
 
     def set_training_mode(self, mode: bool) -> None:
+        if mode == self.training and mode == self.encoder.training:
+            return  # predict() calls this every step: walking the module tree each time costs more than the step
         self.actor.set_training_mode(mode)
         self.critic.set_training_mode(mode)
         self.value_net.train(mode)

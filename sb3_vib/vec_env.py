@@ -93,7 +93,7 @@ class MultiTaskVecEnv(VecEnvWrapper):
         bad = task_ids[(task_ids < 0) | (task_ids >= len(self.tasks))]
         if len(bad):
             raise ValueError(f"Task ids {bad.tolist()} are out of range: valid ids are 0..{len(self.tasks) - 1}.")
-        for env_idx, task_id in zip(env_indices, task_ids):
+        for env_idx, task_id in zip(env_indices, task_ids, strict=True):
             if self._task_ids[env_idx] != task_id:
                 self.venv.env_method("set_task", self.tasks[task_id], indices=[env_idx])
             self._task_ids[env_idx] = task_id

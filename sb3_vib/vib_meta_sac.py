@@ -8,6 +8,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
@@ -223,8 +224,15 @@ class VIBMetaSAC(OffPolicyAlgorithm):
                 f"VIBMetaSAC needs a flat Box observation space, got {self.observation_space}: Dict and image "
                 "observations are not supported yet; flatten them with gymnasium.wrappers.FlattenObservation."
             )
-        sizes = ("batch_size", "meta_batch_size", "context_batch_size", "tasks_per_iteration", "latent_dim",
-                 "buffer_size", "target_update_interval")
+        sizes = (
+            "batch_size",
+            "meta_batch_size",
+            "context_batch_size",
+            "tasks_per_iteration",
+            "latent_dim",
+            "buffer_size",
+            "target_update_interval",
+        )
         for name in sizes:
             if int(getattr(self, name)) <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}.")
@@ -237,8 +245,12 @@ class VIBMetaSAC(OffPolicyAlgorithm):
             raise ValueError(f"kl_weight (beta) must be >= 0, got {self.kl_weight}.")
         if self.initial_steps_per_task == 0 and self.prior_steps == 0:
             raise ValueError("initial_steps_per_task and prior_steps are both 0: the encoder would never get context.")
-        known = set(inspect.signature(self.policy_class.__init__).parameters) - {"self", "observation_space",
-                                                                                  "action_space", "lr_schedule"}
+        known = set(inspect.signature(self.policy_class.__init__).parameters) - {
+            "self",
+            "observation_space",
+            "action_space",
+            "lr_schedule",
+        }
         own = {"latent_dim", "use_next_obs_in_context"}
         unknown = sorted(set(self.policy_kwargs) - (known - own))
         if unknown:
@@ -301,9 +313,11 @@ class VIBMetaSAC(OffPolicyAlgorithm):
     def _make_replay_buffer(self) -> MultiTaskReplayBuffer:
         assert self.n_train_tasks is not None
         context_size = self._round_up_to_episodes(max(self.initial_steps_per_task, self.prior_steps))
-        per_iteration = self._round_up_to_episodes(self.initial_steps_per_task) + self._round_up_to_episodes(
-            self.prior_steps
-        ) + self._round_up_to_episodes(self.posterior_steps)
+        per_iteration = (
+            self._round_up_to_episodes(self.initial_steps_per_task)
+            + self._round_up_to_episodes(self.prior_steps)
+            + self._round_up_to_episodes(self.posterior_steps)
+        )
         if self.buffer_size < per_iteration:
             raise ValueError(
                 f"buffer_size={self.buffer_size} per task is below the {per_iteration} steps a task may get in one "
@@ -340,12 +354,24 @@ class VIBMetaSAC(OffPolicyAlgorithm):
             self.kl_weight_optimizer = th.optim.Adam([self.log_kl_weight], lr=lr)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "actor", "critic", "ent_coef_tensor", "kl_weight_tensor",
-                "log_ent_coef", "log_kl_weight"]
+        return [
+            *super()._excluded_save_params(),
+            "actor",
+            "critic",
+            "ent_coef_tensor",
+            "kl_weight_tensor",
+            "log_ent_coef",
+            "log_kl_weight",
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts = ["policy", "actor.optimizer", "critic.optimizer", "policy.value_optimizer",
-                       "policy.encoder_optimizer"]
+        state_dicts = [
+            "policy",
+            "actor.optimizer",
+            "critic.optimizer",
+            "policy.value_optimizer",
+            "policy.encoder_optimizer",
+        ]
         variables = []
         if self.log_ent_coef is not None:
             state_dicts.append("ent_coef_optimizer")
@@ -379,7 +405,10 @@ class VIBMetaSAC(OffPolicyAlgorithm):
             plan += [Phase(chunk, self.initial_steps_per_task, False, True, False) for chunk in self._chunks(train_ids)]
         replace = self.tasks_per_iteration > len(train_ids)
         for chunk in self._chunks(np.random.choice(train_ids, self.tasks_per_iteration, replace=replace)):
-            plan += [Phase(chunk, self.prior_steps, False, True, True), Phase(chunk, self.posterior_steps, True, False, False)]
+            plan += [
+                Phase(chunk, self.prior_steps, False, True, True),
+                Phase(chunk, self.posterior_steps, True, False, False),
+            ]
         continue_training = True
         for phase in plan:
             if phase.clear_context:
@@ -403,7 +432,9 @@ class VIBMetaSAC(OffPolicyAlgorithm):
         if not posterior:
             return th.randn((len(task_ids), self.latent_dim), device=self.device)
         with th.no_grad():
-            mean, var = self.policy.encoder(self._context(self.replay_buffer.sample_context(task_ids, self.context_batch_size)))
+            mean, var = self.policy.encoder(
+                self._context(self.replay_buffer.sample_context(task_ids, self.context_batch_size))
+            )
         return mean + var.sqrt() * th.randn_like(var)
 
     def _context(self, batch: MetaBatch) -> th.Tensor:
@@ -438,8 +469,13 @@ class VIBMetaSAC(OffPolicyAlgorithm):
                 next_obs[i] = infos[i]["terminal_observation"]
                 terminated[i] = float(not infos[i].get("TimeLimit.truncated", False))
             self.replay_buffer.add(
-                env_tasks[active], obs[active], self.policy.scale_action(actions)[active], rewards[active],
-                next_obs[active], terminated[active], to_context=phase.into_context,
+                env_tasks[active],
+                obs[active],
+                self.policy.scale_action(actions)[active],
+                rewards[active],
+                next_obs[active],
+                terminated[active],
+                to_context=phase.into_context,
             )
             counts += 1
             obs = new_obs
@@ -539,17 +575,23 @@ class VIBMetaSAC(OffPolicyAlgorithm):
 
         # J_pi = alpha log pi(a~|s, z) - min_i Q_i(s, a~, z), plus PEARL's mean and log-std regularisers
         actor_loss = (alpha * log_prob - min_q_new).mean()
-        actor_loss = actor_loss + self.policy_mean_reg * mean_actions.pow(2).mean() + self.policy_std_reg * log_std.pow(
-            2
-        ).mean()
+        actor_loss = (
+            actor_loss + self.policy_mean_reg * mean_actions.pow(2).mean() + self.policy_std_reg * log_std.pow(2).mean()
+        )
         self.actor.optimizer.zero_grad()
         actor_loss.backward()
         self.actor.optimizer.step()
 
-        stats = {"critic_loss": critic_loss.detach(), "value_loss": value_loss.detach(),
-                 "actor_loss": actor_loss.detach(), "encoder_loss": encoder_loss.detach(), "kl": kl.mean().detach(),
-                 "kl_weight": beta.reshape(()), "ent_coef": alpha.reshape(()),
-                 "z_posterior_std": var.sqrt().mean().detach()}
+        stats = {
+            "critic_loss": critic_loss.detach(),
+            "value_loss": value_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "encoder_loss": encoder_loss.detach(),
+            "kl": kl.mean().detach(),
+            "kl_weight": beta.reshape(()),
+            "ent_coef": alpha.reshape(()),
+            "z_posterior_std": var.sqrt().mean().detach(),
+        }
         stats.update(self._update_temperatures(log_prob.detach(), kl.detach()))
         if (self._n_updates + 1) % self.target_update_interval == 0:
             polyak_update(policy.value_net.parameters(), policy.value_target.parameters(), self.tau)
@@ -596,12 +638,33 @@ class VIBMetaSAC(OffPolicyAlgorithm):
         """Forget any adaptation: act on the prior mean again."""
         self.policy.reset_latent(n_envs)
 
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfVIBMetaSAC],
+        path: Any,
+        env: GymEnv | str | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfVIBMetaSAC:
+        """SB3's ``load``, also taking an env id; ``env=None`` loads for prediction only, with no env and no
+        training buffers. Only load .zip files from a trusted source: SB3 files contain pickled objects."""
+        if isinstance(env, str):
+            env = maybe_make_env(env, 0)
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
         """Load a MultiTaskReplayBuffer saved with :meth:`save_replay_buffer`, checking it fits this model."""
         buffer = load_from_pkl(path, self.verbose)
         if not isinstance(buffer, MultiTaskReplayBuffer):
             raise TypeError(f"{path} holds a {type(buffer).__name__}, not a MultiTaskReplayBuffer of VIBMetaSAC.")
-        expected = (self.n_train_tasks, int(np.prod(self.observation_space.shape)), int(np.prod(self.action_space.shape)))  # type: ignore[arg-type]
+        expected = (
+            self.n_train_tasks,
+            int(np.prod(self.observation_space.shape)),
+            int(np.prod(self.action_space.shape)),
+        )  # type: ignore[arg-type]
         if (buffer.n_tasks, buffer.obs_dim, buffer.action_dim) != expected:
             raise ValueError(
                 f"The replay buffer in {path} has (n_tasks, obs_dim, action_dim) = "
@@ -610,4 +673,3 @@ class VIBMetaSAC(OffPolicyAlgorithm):
         buffer.device = self.device
         self.replay_buffer = buffer
         self._initial_collection_done = bool((buffer.sizes > 0).any())
-
