@@ -2,41 +2,28 @@
 
 from __future__ import annotations
 
-import inspect
-from typing import Any, ClassVar, NamedTuple, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.base_class import maybe_make_env
-from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_pkl
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, RolloutReturn, Schedule, TrainFreq
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vib.buffers import MetaBatch, MultiTaskReplayBuffer
+from sb3_vib.collection import MetaCollectionMixin
 from sb3_vib.policies import VIBMetaSACPolicy, kl_to_standard_normal
+from sb3_vib.validation import check_context_supply, validate_hyperparameters
 from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
 
 SelfVIBMetaSAC = TypeVar("SelfVIBMetaSAC", bound="VIBMetaSAC")
 
 
-class Phase(NamedTuple):
-    """One collection phase of an iteration: which tasks, how many steps each, with which z, into which storage."""
-
-    tasks: np.ndarray
-    steps: int
-    posterior: bool  # z ~ q(z|c) from the task's context storage, else z ~ N(0, I)
-    into_context: bool  # the transitions also go to the context storage
-    clear_context: bool  # empty the tasks' context storage first
-
-
-class VIBMetaSAC(OffPolicyAlgorithm):
+class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
     """Meta-RL soft actor-critic with a variational information bottleneck on the task latent z.
 
     Xiang, Dian, Du, Lv, "Variational Information Bottleneck Regularized Deep Reinforcement Learning for Efficient
@@ -214,50 +201,7 @@ class VIBMetaSAC(OffPolicyAlgorithm):
             self.replay_buffer = self._make_replay_buffer()
 
     def _validate_hyperparameters(self) -> None:
-        if not isinstance(self.action_space, spaces.Box):
-            raise ValueError(
-                f"VIBMetaSAC needs a continuous Box action space, got {self.action_space}: it is a soft actor-critic "
-                "for continuous control; use a continuous-action version of the task family."
-            )
-        if not isinstance(self.observation_space, spaces.Box) or len(self.observation_space.shape) != 1:
-            raise ValueError(
-                f"VIBMetaSAC needs a flat Box observation space, got {self.observation_space}: Dict and image "
-                "observations are not supported yet; flatten them with gymnasium.wrappers.FlattenObservation."
-            )
-        sizes = (
-            "batch_size",
-            "meta_batch_size",
-            "context_batch_size",
-            "tasks_per_iteration",
-            "latent_dim",
-            "buffer_size",
-            "target_update_interval",
-        )
-        for name in sizes:
-            if int(getattr(self, name)) <= 0:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}.")
-        for name in ("initial_steps_per_task", "prior_steps", "posterior_steps", "gradient_steps"):
-            if int(getattr(self, name)) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}.")
-        if self.target_kl is not None and self.target_kl <= 0:
-            raise ValueError(f"target_kl (I_c) must be > 0 nats, got {self.target_kl}; use None to keep beta fixed.")
-        if self.kl_weight < 0:
-            raise ValueError(f"kl_weight (beta) must be >= 0, got {self.kl_weight}.")
-        if self.initial_steps_per_task == 0 and self.prior_steps == 0:
-            raise ValueError("initial_steps_per_task and prior_steps are both 0: the encoder would never get context.")
-        known = set(inspect.signature(self.policy_class.__init__).parameters) - {
-            "self",
-            "observation_space",
-            "action_space",
-            "lr_schedule",
-        }
-        own = {"latent_dim", "use_next_obs_in_context"}
-        unknown = sorted(set(self.policy_kwargs) - (known - own))
-        if unknown:
-            hint = " (set it as a VIBMetaSAC argument instead)" if set(unknown) & own else ""
-            raise ValueError(
-                f"Unknown policy_kwargs {unknown}{hint}; {self.policy_class.__name__} accepts {sorted(known - own)}."
-            )
+        validate_hyperparameters(self)
 
     def _as_multitask(self, env: VecEnv) -> VecEnv:
         """Wrap ``env`` in a MultiTaskVecEnv (unless it has one) and check the schedule against its tasks."""
@@ -285,16 +229,8 @@ class VIBMetaSAC(OffPolicyAlgorithm):
                     "max_episode_steps, wrap it in gymnasium.wrappers.TimeLimit, or pass max_episode_steps."
                 )
             self.max_episode_steps = int(horizon)
-        self._check_context_supply()
+        check_context_supply(self)
         return env
-
-    def _check_context_supply(self) -> None:
-        supply = max(self.initial_steps_per_task, self.prior_steps)
-        if self.context_batch_size > max(supply, 1) * 10:
-            raise ValueError(
-                f"context_batch_size={self.context_batch_size} is far above the {supply} context transitions that "
-                "collection gives a task (max(initial_steps_per_task, prior_steps)); lower context_batch_size."
-            )
 
     @property
     def task_env(self) -> MultiTaskVecEnv:
@@ -380,114 +316,6 @@ class VIBMetaSAC(OffPolicyAlgorithm):
             state_dicts.append("kl_weight_optimizer")
             variables.append("log_kl_weight")
         return state_dicts, variables
-
-    # -- collection (Algorithm 1, PEARL's schedule) ----------------------------------------------------------------
-    def collect_rollouts(  # type: ignore[override]
-        self,
-        env: VecEnv,
-        callback: BaseCallback,
-        train_freq: TrainFreq,
-        replay_buffer: ReplayBuffer,
-        action_noise: ActionNoise | None = None,
-        learning_starts: int = 0,
-        log_interval: int | None = None,
-    ) -> RolloutReturn:
-        """One iteration of data collection: on the first call ``initial_steps_per_task`` on every train task with
-        z from the prior; then, on ``tasks_per_iteration`` random train tasks, each with its context storage
-        cleared, ``prior_steps`` with z ~ N(0, I) (RL and context storage) and ``posterior_steps`` with
-        z ~ q(z|c) re-inferred after every episode (RL storage only)."""
-        self.policy.set_training_mode(False)
-        callback.on_rollout_start()
-        start_steps, start_episodes = self.num_timesteps, self._episode_num
-        train_ids = self.task_env.train_task_ids
-        plan: list[Phase] = []
-        if not self._initial_collection_done:
-            plan += [Phase(chunk, self.initial_steps_per_task, False, True, False) for chunk in self._chunks(train_ids)]
-        replace = self.tasks_per_iteration > len(train_ids)
-        for chunk in self._chunks(np.random.choice(train_ids, self.tasks_per_iteration, replace=replace)):
-            plan += [
-                Phase(chunk, self.prior_steps, False, True, True),
-                Phase(chunk, self.posterior_steps, True, False, False),
-            ]
-        continue_training = True
-        for phase in plan:
-            if phase.clear_context:
-                self.replay_buffer.clear_context(phase.tasks)
-            continue_training = self._collect_on_tasks(phase, callback)
-            if not continue_training or self.num_timesteps >= self._total_timesteps:
-                break
-        self._initial_collection_done = True
-        self.iteration += 1
-        callback.on_rollout_end()
-        if log_interval is not None and self.iteration % log_interval == 0:
-            self.logger.record("rollout/iteration", self.iteration)
-            self.dump_logs()
-        return RolloutReturn(self.num_timesteps - start_steps, self._episode_num - start_episodes, continue_training)
-
-    def _chunks(self, task_ids: np.ndarray) -> list[np.ndarray]:
-        return [task_ids[i : i + self.n_envs] for i in range(0, len(task_ids), self.n_envs)]
-
-    def _sample_latents(self, task_ids: np.ndarray, posterior: bool) -> th.Tensor:
-        """z ~ N(0, I), or z ~ q(z|c) from a context batch of each task's context storage."""
-        if not posterior:
-            return th.randn((len(task_ids), self.latent_dim), device=self.device)
-        with th.no_grad():
-            mean, var = self.policy.encoder(
-                self._context(self.replay_buffer.sample_context(task_ids, self.context_batch_size))
-            )
-        return mean + var.sqrt() * th.randn_like(var)
-
-    def _context(self, batch: MetaBatch) -> th.Tensor:
-        return self.policy.context_features(batch.observations, batch.actions, batch.rewards, batch.next_observations)
-
-    def _collect_on_tasks(self, phase: Phase, callback: BaseCallback) -> bool:
-        """Run whole episodes on ``phase.tasks`` (one per sub-env; spare sub-envs run but store nothing) until
-        each has at least ``phase.steps`` transitions; store them, re-drawing z after every episode."""
-        tasks, steps, posterior = phase.tasks, phase.steps, phase.posterior
-        if steps <= 0 or len(tasks) == 0:
-            return True
-        env = self.task_env
-        active = np.arange(self.n_envs) < len(tasks)
-        env_tasks = np.resize(tasks, self.n_envs)
-        env.set_task_ids(env_tasks)
-        obs = self.env.reset()  # type: ignore[union-attr]
-        z = self._sample_latents(env_tasks, posterior)
-        counts = np.zeros(self.n_envs, dtype=np.int64)
-        finished = ~active
-        while not finished.all():
-            self.policy.set_latent(z)
-            actions, _ = self.policy.predict(obs, deterministic=False)
-            new_obs, rewards, dones, infos = self.env.step(actions)  # type: ignore[union-attr]
-            self.num_timesteps += self.n_envs
-            callback.update_locals(locals())
-            if not callback.on_step():
-                return False
-            self._update_info_buffer(infos, dones)
-            next_obs = np.array(new_obs, dtype=np.float32, copy=True)
-            terminated = np.zeros(self.n_envs, dtype=np.float32)
-            for i in np.flatnonzero(dones):
-                next_obs[i] = infos[i]["terminal_observation"]
-                terminated[i] = float(not infos[i].get("TimeLimit.truncated", False))
-            self.replay_buffer.add(
-                env_tasks[active],
-                obs[active],
-                self.policy.scale_action(actions)[active],
-                rewards[active],
-                next_obs[active],
-                terminated[active],
-                to_context=phase.into_context,
-            )
-            counts += 1
-            obs = new_obs
-            ended = np.flatnonzero(dones)
-            if len(ended):
-                self._episode_num += int(dones[active].sum())
-                finished |= dones & (counts >= steps)
-                z = z.clone()
-                z[ended] = self._sample_latents(env_tasks[ended], posterior)
-            if self.num_timesteps >= self._total_timesteps:
-                return True
-        return True
 
     # -- training ------------------------------------------------------------------------------------------------
     def _learning_rate_groups(self) -> list[tuple[str, th.optim.Optimizer, Schedule]]:

@@ -1,0 +1,139 @@
+"""Data collection of VIBMetaSAC (Algorithm 1, PEARL's schedule): which tasks, with which z, into which storage."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.type_aliases import RolloutReturn, TrainFreq
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_vib.buffers import MetaBatch
+
+if TYPE_CHECKING:
+    from sb3_vib.vib_meta_sac import VIBMetaSAC
+
+
+class Phase(NamedTuple):
+    """One collection phase of an iteration: which tasks, how many steps each, with which z, into which storage."""
+
+    tasks: np.ndarray
+    steps: int
+    posterior: bool  # z ~ q(z|c) from the task's context storage, else z ~ N(0, I)
+    into_context: bool  # the transitions also go to the context storage
+    clear_context: bool  # empty the tasks' context storage first
+
+
+class MetaCollectionMixin:
+    """``collect_rollouts`` of VIBMetaSAC: one iteration of PEARL's collection schedule per call."""
+
+    def collect_rollouts(  # type: ignore[override]
+        self: VIBMetaSAC,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: ReplayBuffer,
+        action_noise: ActionNoise | None = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        """One iteration of data collection: on the first call ``initial_steps_per_task`` on every train task with
+        z from the prior; then, on ``tasks_per_iteration`` random train tasks, each with its context storage
+        cleared, ``prior_steps`` with z ~ N(0, I) (RL and context storage) and ``posterior_steps`` with
+        z ~ q(z|c) re-inferred after every episode (RL storage only)."""
+        self.policy.set_training_mode(False)
+        callback.on_rollout_start()
+        start_steps, start_episodes = self.num_timesteps, self._episode_num
+        train_ids = self.task_env.train_task_ids
+        plan: list[Phase] = []
+        if not self._initial_collection_done:
+            plan += [Phase(chunk, self.initial_steps_per_task, False, True, False) for chunk in self._chunks(train_ids)]
+        replace = self.tasks_per_iteration > len(train_ids)
+        for chunk in self._chunks(np.random.choice(train_ids, self.tasks_per_iteration, replace=replace)):
+            plan += [
+                Phase(chunk, self.prior_steps, False, True, True),
+                Phase(chunk, self.posterior_steps, True, False, False),
+            ]
+        continue_training = True
+        for phase in plan:
+            if phase.clear_context:
+                self.replay_buffer.clear_context(phase.tasks)
+            continue_training = self._collect_on_tasks(phase, callback)
+            if not continue_training or self.num_timesteps >= self._total_timesteps:
+                break
+        self._initial_collection_done = True
+        self.iteration += 1
+        callback.on_rollout_end()
+        if log_interval is not None and self.iteration % log_interval == 0:
+            self.logger.record("rollout/iteration", self.iteration)
+            self.dump_logs()
+        return RolloutReturn(self.num_timesteps - start_steps, self._episode_num - start_episodes, continue_training)
+
+    def _chunks(self: VIBMetaSAC, task_ids: np.ndarray) -> list[np.ndarray]:
+        return [task_ids[i : i + self.n_envs] for i in range(0, len(task_ids), self.n_envs)]
+
+    def _sample_latents(self: VIBMetaSAC, task_ids: np.ndarray, posterior: bool) -> th.Tensor:
+        """z ~ N(0, I), or z ~ q(z|c) from a context batch of each task's context storage."""
+        if not posterior:
+            return th.randn((len(task_ids), self.latent_dim), device=self.device)
+        with th.no_grad():
+            mean, var = self.policy.encoder(
+                self._context(self.replay_buffer.sample_context(task_ids, self.context_batch_size))
+            )
+        return mean + var.sqrt() * th.randn_like(var)
+
+    def _context(self: VIBMetaSAC, batch: MetaBatch) -> th.Tensor:
+        return self.policy.context_features(batch.observations, batch.actions, batch.rewards, batch.next_observations)
+
+    def _collect_on_tasks(self: VIBMetaSAC, phase: Phase, callback: BaseCallback) -> bool:
+        """Run whole episodes on ``phase.tasks`` (one per sub-env; spare sub-envs run but store nothing) until
+        each has at least ``phase.steps`` transitions; store them, re-drawing z after every episode."""
+        tasks, steps, posterior = phase.tasks, phase.steps, phase.posterior
+        if steps <= 0 or len(tasks) == 0:
+            return True
+        env = self.task_env
+        active = np.arange(self.n_envs) < len(tasks)
+        env_tasks = np.resize(tasks, self.n_envs)
+        env.set_task_ids(env_tasks)
+        obs = self.env.reset()  # type: ignore[union-attr]
+        z = self._sample_latents(env_tasks, posterior)
+        counts = np.zeros(self.n_envs, dtype=np.int64)
+        finished = ~active
+        while not finished.all():
+            self.policy.set_latent(z)
+            actions, _ = self.policy.predict(obs, deterministic=False)
+            new_obs, rewards, dones, infos = self.env.step(actions)  # type: ignore[union-attr]
+            self.num_timesteps += self.n_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            next_obs = np.array(new_obs, dtype=np.float32, copy=True)
+            terminated = np.zeros(self.n_envs, dtype=np.float32)
+            for i in np.flatnonzero(dones):
+                next_obs[i] = infos[i]["terminal_observation"]
+                terminated[i] = float(not infos[i].get("TimeLimit.truncated", False))
+            self.replay_buffer.add(
+                env_tasks[active],
+                obs[active],
+                self.policy.scale_action(actions)[active],
+                rewards[active],
+                next_obs[active],
+                terminated[active],
+                to_context=phase.into_context,
+            )
+            counts += 1
+            obs = new_obs
+            ended = np.flatnonzero(dones)
+            if len(ended):
+                self._episode_num += int(dones[active].sum())
+                finished |= dones & (counts >= steps)
+                z = z.clone()
+                z[ended] = self._sample_latents(env_tasks[ended], posterior)
+            if self.num_timesteps >= self._total_timesteps:
+                return True
+        return True
