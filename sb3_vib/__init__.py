@@ -1,11 +1,19 @@
 """sb3-vib: VIB-regularised meta-RL soft actor-critic (PEARL with a SAC-v1 critic) for Stable-Baselines3."""
 
 from sb3_vib.envs import register_envs
+from sb3_vib.evaluation import AdaptationResult, evaluate_adaptation
 from sb3_vib.policies import VIBMetaSACPolicy
 from sb3_vib.vec_env import MultiTaskVecEnv
 from sb3_vib.vib_meta_sac import VIBMetaSAC
 
 register_envs()
 
-__all__ = ["MultiTaskVecEnv", "VIBMetaSAC", "VIBMetaSACPolicy", "register_envs"]
+__all__ = [
+    "AdaptationResult",
+    "MultiTaskVecEnv",
+    "VIBMetaSAC",
+    "VIBMetaSACPolicy",
+    "evaluate_adaptation",
+    "register_envs",
+]
 __version__ = "0.1.0"

@@ -25,14 +25,18 @@ class PointGoalEnv(TaskEnvMixin, gym.Env):
     :param sparse: use the sparse reward of PointGoalSparse-v0
     :param goal_radius: radius of the sparse reward's neighbourhood
     :param max_step: displacement of a unit action
+    :param render_mode: None or "rgb_array" (a 64 x 64 top view: goal in red, point in blue)
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     default_n_train_tasks = 80
     default_n_test_tasks = 20
 
-    def __init__(self, sparse: bool = False, goal_radius: float = 0.2, max_step: float = 0.1):
+    def __init__(
+        self, sparse: bool = False, goal_radius: float = 0.2, max_step: float = 0.1, render_mode: str | None = None
+    ):
         super().__init__()
+        self.render_mode = render_mode
         self.sparse = sparse
         self.goal_radius = goal_radius
         self.max_step = max_step
@@ -65,3 +69,19 @@ class PointGoalEnv(TaskEnvMixin, gym.Env):
             reward = -distance
         info = {"distance": distance}
         return self._position.astype(np.float32), reward, False, False, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        size = 64
+        image = np.full((size, size, 3), 255, dtype=np.uint8)
+
+        def pixel(p: np.ndarray) -> tuple[int, int]:  # the view spans x in [-1.5, 1.5], y in [-0.5, 1.5]
+            col = int(np.clip((p[0] + 1.5) / 3.0 * (size - 1), 0, size - 1))
+            row = int(np.clip((1.5 - p[1]) / 2.0 * (size - 1), 0, size - 1))
+            return row, col
+
+        for point, color in ((self._goal, (220, 30, 30)), (self._position, (30, 30, 220))):
+            row, col = pixel(point)
+            image[max(row - 1, 0) : row + 2, max(col - 1, 0) : col + 2] = color
+        return image

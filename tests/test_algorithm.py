@@ -1,0 +1,165 @@
+"""VIBMetaSAC as an SB3 algorithm: seeding, schedule, logging, adaptation API, bad input."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure
+
+from sb3_vib import MultiTaskVecEnv, VIBMetaSAC
+from sb3_vib.envs import TaskEnvMixin
+from tests.conftest import TINY, tiny_model
+
+
+def _losses_and_actions(seed):
+    model = tiny_model(seed=seed)
+    model.set_logger(configure(None, []))
+    values = []
+    real_step = model._gradient_step
+    model._gradient_step = lambda c, b: values.append(real_step(c, b)) or values[-1]
+    model.learn(300)
+    obs = np.random.default_rng(0).normal(size=(4, 2)).astype(np.float32)
+    return values, model.predict(obs, deterministic=False)[0]
+
+
+def test_same_seed_same_actions_and_losses():
+    losses_a, actions_a = _losses_and_actions(3)
+    losses_b, actions_b = _losses_and_actions(3)
+    assert len(losses_a) == len(losses_b) > 0
+    for a, b in zip(losses_a, losses_b, strict=True):
+        assert a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
+    np.testing.assert_array_equal(actions_a, actions_b)
+    losses_c, _ = _losses_and_actions(4)
+    assert not all(th.equal(a["critic_loss"], c["critic_loss"]) for a, c in zip(losses_a, losses_c, strict=True))
+
+
+def test_schedule_collects_every_train_task_then_iterations():
+    model = tiny_model()
+    model.learn(400)
+    buffer = model.replay_buffer
+    assert (buffer.sizes >= TINY["initial_steps_per_task"]).all()  # initial collection covered every train task
+    assert buffer.sizes.sum() == model.num_timesteps  # one sub-env, no spare: every step stored once
+    assert model.iteration >= 2 and model._n_updates == model.iteration * TINY["gradient_steps"]
+    # Context storage holds prior-phase data only: the tasks of the last iteration hold prior_steps each
+    assert (buffer.context_sizes <= max(TINY["initial_steps_per_task"], TINY["prior_steps"])).all()
+
+
+def test_vec_env_with_spare_sub_envs_stores_only_active_tasks():
+    env = make_vec_env("PointGoal-v0", n_envs=4)
+    model = tiny_model(env, tasks_per_iteration=2, n_train_tasks=6)
+    model.learn(600)
+    assert model.replay_buffer.sizes.sum() < model.num_timesteps  # the spare sub-envs ran but stored nothing
+
+
+def test_logs_the_paper_quantities(tmp_path):
+    model = tiny_model()
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(300)
+    columns = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
+    for key in (
+        "train/critic_loss",
+        "train/value_loss",
+        "train/actor_loss",
+        "train/kl",
+        "train/kl_weight",
+        "train/ent_coef",
+        "rollout/ep_rew_mean",
+        "time/total_timesteps",
+    ):
+        assert key in columns, key
+
+
+def test_tensorboard_log(tmp_path):
+    model = tiny_model(tensorboard_log=str(tmp_path))
+    model.learn(200)
+    assert list(tmp_path.glob("VIBMetaSAC_1/events.out.tfevents.*"))
+
+
+def test_target_kl_tunes_beta_by_dual_ascent():
+    model = tiny_model(target_kl=1e3, kl_weight=0.5, kl_weight_learning_rate=0.05)
+    model.learn(400)
+    assert model.log_kl_weight.exp().item() < 0.5  # KL far below I_c: beta decreases
+
+
+def test_auto_entropy_coefficient_moves():
+    model = tiny_model(ent_coef="auto_0.3")
+    model.learn(300)
+    assert model.log_ent_coef.exp().item() != pytest.approx(0.3)
+
+
+def test_predict_without_adapt_uses_prior_and_adapt_changes_latent(trained_tiny):
+    obs = np.zeros((3, 2), dtype=np.float32)
+    trained_tiny.reset_latent()
+    prior_action, _ = trained_tiny.predict(obs, deterministic=True)
+    context = np.random.default_rng(0).normal(size=(20, 7)).astype(np.float32)
+    z = trained_tiny.adapt(context)
+    assert z.shape == (1, 5) and not th.equal(z, th.zeros(1, 5))
+    assert not np.allclose(trained_tiny.predict(obs, deterministic=True)[0], prior_action)
+    # one latent per sub-env
+    trained_tiny.adapt([context, context[:0], context[:3]])
+    actions, _ = trained_tiny.predict(obs, deterministic=True)
+    np.testing.assert_allclose(actions[1], prior_action[1], atol=1e-6)  # empty context = prior
+
+
+def test_adapt_accepts_the_wrappers_context():
+    env = MultiTaskVecEnv(make_vec_env("PointGoal-v0", n_envs=2), n_train_tasks=6, n_test_tasks=3)
+    model = tiny_model(env)
+    env.set_task_ids([6, 7])
+    obs = env.reset()
+    for _ in range(5):
+        obs, *_ = env.step(model.predict(obs)[0])
+    z = model.adapt(env.get_context())
+    assert z.shape == (2, 5)
+
+
+# -- bad input ------------------------------------------------------------------------------------------------
+
+
+class DiscreteTaskEnv(TaskEnvMixin, gym.Env):
+    observation_space = spaces.Box(-1, 1, (2,), np.float32)
+    action_space = spaces.Discrete(3)
+
+    def __init__(self):
+        self._task = {"goal": 0}
+
+    def sample_tasks(self, n, seed=None):
+        return [{"goal": i} for i in range(n)]
+
+    def _apply_task(self, task):
+        pass
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, np.float32), 0.0, False, True, {}
+
+
+def test_env_without_task_api_is_refused():
+    with pytest.raises(TypeError, match="lacks sample_tasks, set_task, get_task"):
+        VIBMetaSAC("MlpPolicy", "Pendulum-v1")
+
+
+def test_discrete_actions_are_refused():
+    with pytest.raises(ValueError, match="continuous Box action space"):
+        VIBMetaSAC("MlpPolicy", gym.wrappers.TimeLimit(DiscreteTaskEnv(), 10))
+
+
+def test_context_of_wrong_width_is_refused(trained_tiny):
+    with pytest.raises(ValueError, match="width 7"):
+        trained_tiny.adapt(np.zeros((4, 6), dtype=np.float32))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        trained_tiny.adapt(np.full((4, 7), np.nan, dtype=np.float32))
+
+
+def test_meta_batch_larger_than_train_tasks_is_refused():
+    with pytest.raises(ValueError, match="meta_batch_size=8 exceeds n_train_tasks=6"):
+        tiny_model(meta_batch_size=8)
+
+
+def test_unknown_policy_kwargs_are_refused():
+    with pytest.raises(ValueError, match=r"Unknown policy_kwargs \['net_arc'\]"):
+        tiny_model(policy_kwargs=dict(net_arc=[4]))

@@ -1,0 +1,62 @@
+"""MultiTaskVecEnv: tasks per sub-env, train/test split, context recording, task_id in infos."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_vib import MultiTaskVecEnv
+
+
+def test_split_ids_and_task_assignment():
+    env = MultiTaskVecEnv(make_vec_env("PointGoal-v0", n_envs=3), task_seed=1)
+    assert (env.n_train_tasks, env.n_test_tasks) == (80, 20)
+    assert len(env.train_tasks) == 80 and len(env.test_tasks) == 20
+    assert set(env.train_task_ids).isdisjoint(env.test_task_ids)
+    env.set_task_ids([81, 5, 99])
+    env.reset()
+    goals = env.env_method("get_task")
+    assert goals == [env.tasks[81], env.tasks[5], env.tasks[99]]
+    _, _, _, infos = env.step(np.zeros((3, 2), dtype=np.float32))
+    assert [info["task_id"] for info in infos] == [81, 5, 99]
+    np.testing.assert_array_equal(env.task_ids, [81, 5, 99])
+
+
+def test_same_seed_same_tasks():
+    a = MultiTaskVecEnv(make_vec_env("PointGoal-v0"), task_seed=7)
+    b = MultiTaskVecEnv(make_vec_env("PointGoal-v0"), task_seed=7)
+    c = MultiTaskVecEnv(make_vec_env("PointGoal-v0"), task_seed=8)
+    assert a.tasks == b.tasks and a.tasks != c.tasks
+
+
+def test_context_records_transitions_since_task_set():
+    env = MultiTaskVecEnv(make_vec_env("PointGoal-v0", n_envs=2), n_train_tasks=4, n_test_tasks=2)
+    env.set_task_ids([4, 5])
+    obs = env.reset()
+    action = np.full((2, 2), 0.5, dtype=np.float32)
+    new_obs, rewards, _, _ = env.step(action)
+    context = env.get_context(0)
+    assert context.shape == (1, 2 + 2 + 1 + 2)
+    np.testing.assert_allclose(context[0], np.concatenate([obs[0], action[0], [rewards[0]], new_obs[0]]))
+    for _ in range(25):  # crosses an episode end: the context keeps the terminal observation
+        env.step(action)
+    assert len(env.get_context(1)) == 26
+    env.set_task_ids([4, 1])
+    assert len(env.get_context(0)) == 0 and len(env.get_context(1)) == 0
+
+
+def test_env_without_task_api_is_refused_by_name():
+    with pytest.raises(TypeError, match="sample_tasks, set_task, get_task"):
+        MultiTaskVecEnv(make_vec_env("Pendulum-v1"))
+
+
+def test_bad_task_ids():
+    env = MultiTaskVecEnv(make_vec_env("PointGoal-v0"), n_train_tasks=3, n_test_tasks=1)
+    with pytest.raises(ValueError, match="out of range"):
+        env.set_task_ids([4])
+    with pytest.raises(ValueError, match="one per sub-env"):
+        env.set_task_ids([0, 1])
+
+
+def test_gym_registration():
+    assert gym.spec("PointGoal-v0").max_episode_steps == 20
