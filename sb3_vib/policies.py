@@ -274,6 +274,10 @@ class VIBMetaSACPolicy(BasePolicy):
         return self.latent
 
     def _latent_for(self, n: int) -> th.Tensor:
+        if self.latent.device != self.device:  # the policy was moved (.to(device)) after its latent was set
+            self.latent_mean, self.latent_var, self.latent = (
+                t.to(self.device) for t in (self.latent_mean, self.latent_var, self.latent)
+            )
         if len(self.latent) == n:
             return self.latent
         if len(self.latent) == 1:
