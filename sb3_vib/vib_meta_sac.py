@@ -332,6 +332,7 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
         ]
 
     def _update_learning_rates(self) -> None:
+        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
         for name, optimizer, schedule in self._learning_rate_groups():
             lr = schedule(self._current_progress_remaining)
             for group in optimizer.param_groups:

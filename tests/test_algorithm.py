@@ -163,3 +163,12 @@ def test_meta_batch_larger_than_train_tasks_is_refused():
 def test_unknown_policy_kwargs_are_refused():
     with pytest.raises(ValueError, match=r"Unknown policy_kwargs \['net_arc'\]"):
         tiny_model(policy_kwargs=dict(net_arc=[4]))
+
+
+def test_learning_rate_per_group_and_schedules():
+    model = tiny_model(learning_rate=lambda progress: 1e-3 * progress, encoder_learning_rate=5e-4)
+    model.learn(300)
+    actor_lr = model.actor.optimizer.param_groups[0]["lr"]
+    assert actor_lr < 1e-3  # the schedule follows the remaining progress (0 at the end of learn)
+    assert model.policy.encoder_optimizer.param_groups[0]["lr"] == 5e-4
+    assert model.critic.optimizer.param_groups[0]["lr"] == actor_lr  # None: the actor's schedule
