@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -16,19 +16,52 @@ from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
 if TYPE_CHECKING:
     from sb3_vib.vib_meta_sac import VIBMetaSAC
 
+# Two-sided 95% quantiles of Student's t for 1..30 degrees of freedom (no scipy dependency); above: normal.
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131)
+_T95 += (2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+
+
+def t95(dof: int) -> float:
+    """The two-sided 95% quantile of Student's t with ``dof`` degrees of freedom (1.96 beyond 30)."""
+    return _T95[dof - 1] if 1 <= dof <= len(_T95) else 1.96
+
+
+def ci95(values: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Half-width of the 95% confidence interval of the mean of ``values`` along ``axis`` (Student's t)."""
+    values = np.asarray(values, dtype=np.float64)
+    n = values.shape[axis]
+    if n < 2:
+        return np.zeros(np.delete(values.shape, axis))
+    return t95(n - 1) * values.std(axis=axis, ddof=1) / np.sqrt(n)
+
 
 @dataclass
 class AdaptationResult:
     """Every (task, episode) return of a meta-test run.
 
     ``returns[t, k]`` is the return of episode ``k`` on task ``task_ids[t]``: episode 0 acts on the prior, episode
-    ``k`` on the posterior of the first ``k`` episodes' transitions.
+    ``k`` on the posterior of the first ``k`` episodes' transitions (with ``infer_every_step``, also of the
+    current episode's transitions so far). ``episode_lengths[t, k]`` are the env steps of that episode.
     """
 
     task_ids: np.ndarray
     returns: np.ndarray
     episode_lengths: np.ndarray
     tasks: list[dict[str, Any]] = field(default_factory=list)
+    seed: int | None = None
+    deterministic: bool = True
+    sample_latent: bool = True
+    infer_every_step: bool = False
+    infer: bool = True
+
+    def __post_init__(self) -> None:
+        self.task_ids = np.asarray(self.task_ids, dtype=np.int64)
+        self.returns = np.asarray(self.returns, dtype=np.float64)
+        self.episode_lengths = np.asarray(self.episode_lengths, dtype=np.int64)
+
+    @property
+    def n_tasks(self) -> int:
+        return int(self.returns.shape[0])
 
     @property
     def n_episodes(self) -> int:
@@ -39,10 +72,14 @@ class AdaptationResult:
         """Mean over tasks of the first episode's return (z from the prior)."""
         return float(self.returns[:, 0].mean())
 
+    first_episode_return = prior_return
+
     @property
     def adapted_return(self) -> float:
         """Mean over tasks of the last episode's return (PEARL's AverageReturn_all_test_tasks)."""
         return float(self.returns[:, -1].mean())
+
+    last_episode_return = adapted_return
 
     @property
     def curve(self) -> np.ndarray:
@@ -51,14 +88,33 @@ class AdaptationResult:
 
     @property
     def curve_ci95(self) -> np.ndarray:
-        """Half-width of the 95% confidence interval of :attr:`curve` (normal approximation over tasks)."""
-        n = len(self.task_ids)
-        return 1.96 * self.returns.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.zeros(self.n_episodes)
+        """Half-width of the 95% confidence interval of :attr:`curve` over tasks (Student's t)."""
+        return ci95(self.returns, axis=0)
 
     @property
     def steps_per_task(self) -> np.ndarray:
-        """Env steps spent on each new task, cumulated per episode (mean over tasks)."""
+        """Env steps spent on each new task, cumulated per episode (mean over tasks): after episode ``k``."""
         return self.episode_lengths.cumsum(axis=1).mean(axis=0)
+
+    @property
+    def context_steps(self) -> np.ndarray:
+        """Env steps of context before episode ``k`` (mean over tasks): 0 for the prior episode."""
+        return np.concatenate([[0.0], self.steps_per_task[:-1]])
+
+    @property
+    def env_steps(self) -> np.ndarray:
+        """Total env steps spent on each task (all its episodes), one entry per task."""
+        return self.episode_lengths.sum(axis=1)
+
+    def return_after(self, k: int) -> float:
+        """Mean return of the episode played after ``k`` episodes of context (``k = 0``: the prior episode)."""
+        return float(self.returns[:, k].mean())
+
+    def normalized(self, low: float, high: float) -> AdaptationResult:
+        """The same result with every return mapped to a score ``(R - low) / (high - low)`` (0 = ``low``)."""
+        data = self.to_dict()
+        data["returns"] = ((self.returns - low) / (high - low)).tolist()
+        return AdaptationResult.from_dict(data)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -66,33 +122,73 @@ class AdaptationResult:
             "tasks": self.tasks,
             "returns": self.returns.tolist(),
             "episode_lengths": self.episode_lengths.tolist(),
+            "seed": self.seed,
+            "deterministic": self.deterministic,
+            "sample_latent": self.sample_latent,
+            "infer_every_step": self.infer_every_step,
+            "infer": self.infer,
             "prior_return": self.prior_return,
             "adapted_return": self.adapted_return,
             "curve": self.curve.tolist(),
             "curve_ci95": self.curve_ci95.tolist(),
             "steps_per_task": self.steps_per_task.tolist(),
+            "env_steps": self.env_steps.tolist(),
         }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> AdaptationResult:
+        """Inverse of :meth:`to_dict` (the summary entries are recomputed, not read)."""
+        keys = ("seed", "deterministic", "sample_latent", "infer_every_step", "infer")
+        extra = {k: data[k] for k in keys if k in data}
+        return cls(data["task_ids"], data["returns"], data["episode_lengths"], list(data.get("tasks", [])), **extra)
 
     def table(self) -> str:
         """A markdown table of the per-episode curve."""
         lines = ["| episode | context steps | mean return | 95% CI |", "|---:|---:|---:|---:|"]
-        steps = np.concatenate([[0], self.steps_per_task[:-1]])
+        steps = self.context_steps
         for k in range(self.n_episodes):
             label = f"{k + 1}" + (" (prior)" if k == 0 else "")
             lines.append(f"| {label} | {steps[k]:.0f} | {self.curve[k]:.2f} | ±{self.curve_ci95[k]:.2f} |")
         return "\n".join(lines)
+
+    def task_table(self) -> str:
+        """A markdown table of every (task, episode) return."""
+        head = "| task | " + " | ".join(f"episode {k + 1}" for k in range(self.n_episodes)) + " |"
+        lines = [head, "|---:|" + "---:|" * self.n_episodes]
+        for i, row in enumerate(self.returns):
+            task = self.tasks[i] if i < len(self.tasks) else ""
+            label = f"{self.task_ids[i]} {_short(task)}".strip()
+            lines.append(f"| {label} | " + " | ".join(f"{r:.2f}" for r in row) + " |")
+        return "\n".join(lines)
+
+
+def _short(task: Any) -> str:
+    if not isinstance(task, dict):
+        return ""
+    parts = []
+    for key, value in task.items():
+        array = np.asarray(value, dtype=np.float64) if np.ndim(value) <= 1 else None
+        if array is None or array.size > 4:
+            continue
+        parts.append(f"{key}=" + ",".join(f"{v:.2f}" for v in array.ravel()))
+    return f"({'; '.join(parts)})" if parts else ""
 
 
 def parameter_fingerprint(model: BaseAlgorithm) -> list[th.Tensor]:
     return [p.detach().clone() for p in model.policy.state_dict().values()]
 
 
-def make_task_env(model: VIBMetaSAC, env: Any) -> MultiTaskVecEnv:
-    """The MultiTaskVecEnv in ``env`` or, for an env id / gym env / plain VecEnv, one with the model's tasks."""
+def make_task_env(model: VIBMetaSAC, env: Any, n_envs: int = 1) -> MultiTaskVecEnv:
+    """The MultiTaskVecEnv in ``env`` or, for an env id / gym env / plain VecEnv, one with the model's tasks
+    (an env id gives ``n_envs`` sub-envs)."""
     if env is None:
         env = model.get_env()
         if env is None:
             raise ValueError("The model has no env: pass env= (an env id, a gym env or a VecEnv of the task family).")
+    if isinstance(env, str) and n_envs > 1:
+        from stable_baselines3.common.env_util import make_vec_env
+
+        env = make_vec_env(env, n_envs=n_envs)
     if not isinstance(env, VecEnv):
         env = model._wrap_env(env if not isinstance(env, str) else __import__("gymnasium").make(env), 0)
     wrapper = find_multitask_wrapper(env)
@@ -111,21 +207,35 @@ def evaluate_adaptation(
     tasks: str = "test",
     seed: int | None = None,
     sample_latent: bool = True,
+    infer_every_step: bool = False,
+    infer: bool = True,
+    progress_bar: bool = False,
+    callback: Callable[[int], None] | None = None,
 ) -> AdaptationResult:
     """Algorithm 2 on held-out tasks: per task, an episode on the prior, then after every episode the posterior of
     all the task's transitions so far; no gradient step, and no parameter changes (checked).
+
+    The context starts empty on every task (the wrapper's recorded context and the policy's latent are reset).
+    The model's latent is back at the prior afterwards.
 
     :param model: a trained VIBMetaSAC
     :param env: env id, gym env or VecEnv of the family (None: the model's env); with several sub-envs, tasks
         run in parallel
     :param n_episodes: episodes per task (the first on the prior)
     :param deterministic: deterministic actions (the policy's mean action)
-    :param sample_latent: act on a sample z ~ q(z|c) drawn once per episode, as PEARL does (posterior
-        sampling: the first episode explores with a z from the prior); False acts on the mean, z = 0 first
     :param n_tasks: only the first ``n_tasks`` of the chosen tasks
     :param task_ids: explicit task ids (overrides ``tasks``)
     :param tasks: "test" (held-out tasks, the default) or "train"
-    :param seed: seed of the env resets
+    :param seed: seed of the env resets and of the latent samples (None: unseeded). The latent noise comes from
+        a private ``torch.Generator``, so the global torch RNG is left alone
+    :param sample_latent: act on a sample z ~ q(z|c) drawn once per episode, as PEARL does (posterior
+        sampling: the first episode explores with a z from the prior); False acts on the mean, z = 0 first
+    :param infer_every_step: also re-infer the posterior after every step, from all the task's transitions so
+        far (the current episode's included). The episode's noise ``eps ~ N(0, I)`` is kept within the episode,
+        ``z = mean + std * eps``, so z moves only as the posterior does
+    :param infer: False holds z at the prior in every episode (the "no inference" baseline)
+    :param progress_bar: show a tqdm progress bar over (task, episode) pairs
+    :param callback: called with the number of (task, episode) pairs just finished
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}.")
@@ -138,39 +248,111 @@ def evaluate_adaptation(
     if len(ids) == 0:
         raise ValueError("No task to evaluate on: the env has no test tasks (n_test_tasks=0) or n_tasks=0.")
     before = parameter_fingerprint(model)
-    n_envs = wrapper.num_envs
+    n_updates = getattr(model, "_n_updates", None)
+    generator = th.Generator(device=model.device)
+    generator.manual_seed(int(seed) if seed is not None else int(th.randint(2**62, (1,)).item()))
     returns = np.zeros((len(ids), n_episodes))
     lengths = np.zeros((len(ids), n_episodes), dtype=np.int64)
     if seed is not None:
         wrapper.seed(seed)
-    for start in range(0, len(ids), n_envs):
-        chunk = ids[start : start + n_envs]
-        rows = slice(start, start + len(chunk))
-        returns[rows], lengths[rows] = _adapt_on_tasks(model, wrapper, chunk, n_episodes, deterministic, sample_latent)
-    model.policy.reset_latent()
-    if any(not th.equal(a, b) for a, b in zip(before, parameter_fingerprint(model), strict=True)):
+    bar = None
+    if progress_bar:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(ids) * n_episodes, desc="meta-test", unit="episode")
+
+    def done(n: int) -> None:
+        if bar is not None:
+            bar.update(n)
+        if callback is not None:
+            callback(n)
+
+    options = _Options(deterministic, sample_latent, infer_every_step, infer)
+    was_training = model.policy.training
+    model.policy.set_training_mode(False)
+    try:
+        for start in range(0, len(ids), wrapper.num_envs):
+            chunk = ids[start : start + wrapper.num_envs]
+            rows = slice(start, start + len(chunk))
+            returns[rows], lengths[rows] = _adapt_on_tasks(model, wrapper, chunk, n_episodes, options, generator, done)
+    finally:
+        if bar is not None:
+            bar.close()
+        model.policy.reset_latent()
+        model.policy.set_training_mode(was_training)
+    changed = any(not th.equal(a, b) for a, b in zip(before, parameter_fingerprint(model), strict=True))
+    if changed or getattr(model, "_n_updates", None) != n_updates:
         raise RuntimeError("A parameter changed during meta-test; evaluate_adaptation must not train the model.")
-    return AdaptationResult(ids, returns, lengths, [wrapper.tasks[i] for i in ids])
+    return AdaptationResult(
+        ids,
+        returns,
+        lengths,
+        [wrapper.tasks[i] for i in ids],
+        seed,
+        deterministic,
+        sample_latent,
+        infer_every_step,
+        infer,
+    )
+
+
+@dataclass
+class _Options:
+    deterministic: bool
+    sample_latent: bool
+    infer_every_step: bool
+    infer: bool
+
+
+@th.no_grad()
+def posterior(model: VIBMetaSAC, contexts: Sequence[np.ndarray]) -> tuple[th.Tensor, th.Tensor]:
+    """Posterior mean and variance of each context (rows ``[s, a, r, s']``), one row per context; an empty
+    context gives the prior. The same computation as ``policy.adapt``."""
+    policy = model.policy
+    means, variances = zip(*(policy.encoder(policy.context_from_array(c).unsqueeze(0)) for c in contexts), strict=True)
+    return th.cat(means), th.cat(variances)
 
 
 def _adapt_on_tasks(
-    model: VIBMetaSAC, env: MultiTaskVecEnv, chunk: np.ndarray, n_episodes: int, deterministic: bool, sample: bool
+    model: VIBMetaSAC,
+    env: MultiTaskVecEnv,
+    chunk: np.ndarray,
+    n_episodes: int,
+    options: _Options,
+    generator: th.Generator,
+    done: Callable[[int], None],
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Run ``n_episodes`` on each task of ``chunk`` (one per sub-env), re-inferring z after each episode."""
+    """Run ``n_episodes`` on each task of ``chunk`` (one per sub-env), re-inferring z after each episode (or
+    step). Spare sub-envs run copies of the chunk's tasks and are not counted."""
     n_envs, n = env.num_envs, len(chunk)
-    env.set_task_ids(np.resize(chunk, n_envs))
+    env.set_task_ids(np.resize(chunk, n_envs))  # also clears the wrapper's recorded context
     policy = model.policy
     policy.reset_latent(n_envs)
-    empty = np.zeros((0, 2 * env.obs_dim + env.action_dim + 1), dtype=np.float32)
+    width = 2 * env.obs_dim + env.action_dim + 1
     contexts: list[list[np.ndarray]] = [[] for _ in range(n_envs)]
     returns, lengths = np.zeros((n, n_episodes)), np.zeros((n, n_episodes), dtype=np.int64)
+
+    def as_array(rows: list[np.ndarray]) -> np.ndarray:
+        return np.stack(rows) if rows else np.zeros((0, width), dtype=np.float32)
+
+    def set_latent(noise: th.Tensor) -> None:
+        if options.infer:
+            mean, var = posterior(model, [as_array(c) for c in contexts])
+        else:
+            mean = th.zeros((n_envs, policy.latent_dim), device=model.device)
+            var = th.ones_like(mean)
+        policy.latent_mean, policy.latent_var = mean, var
+        policy.set_latent(mean + var.sqrt() * noise)
+
     for episode in range(n_episodes):
-        if sample or episode > 0:
-            policy.adapt([np.stack(c) if c else empty for c in contexts], sample=sample)
+        noise = th.zeros((n_envs, policy.latent_dim), device=model.device)
+        if options.sample_latent:
+            noise = th.randn(noise.shape, generator=generator, device=model.device)
+        set_latent(noise)
         obs = env.reset()
         running = np.ones(n_envs, dtype=bool)
         while running[:n].any():
-            actions, _ = policy.predict(obs, deterministic=deterministic)
+            actions, _ = policy.predict(obs, deterministic=options.deterministic)
             new_obs, rewards, dones, infos = env.step(actions)
             for i in np.flatnonzero(running):
                 next_obs = infos[i]["terminal_observation"] if dones[i] else new_obs[i]
@@ -180,4 +362,7 @@ def _adapt_on_tasks(
                     lengths[i, episode] += 1
             running &= ~dones
             obs = new_obs
+            if options.infer_every_step and running[:n].any():
+                set_latent(noise)
+        done(n)
     return returns, lengths

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from sb3_vib.evaluation import AdaptationResult
 
 
@@ -39,4 +41,79 @@ def plot_adaptation_curve(
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+    return path
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+_LINE_STYLES = ("--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1)))
+
+
+def _reference_lines(ax, lines: dict[str, float] | None) -> None:
+    for j, (label, value) in enumerate((lines or {}).items()):
+        if value is not None and np.isfinite(value):
+            ax.axhline(value, linestyle=_LINE_STYLES[j % len(_LINE_STYLES)], color=f"C{(j + 3) % 10}", label=label)
+
+
+def plot_adaptation_summary(
+    curves: dict[str, tuple[np.ndarray, np.ndarray]],
+    path: str | Path,
+    lines: dict[str, float] | None = None,
+    title: str = "Adaptation on held-out tasks",
+) -> Path:
+    """Several adaptation curves ``label -> (mean per episode, 95% CI half-width)`` with horizontal reference
+    lines ``label -> return`` (oracle, no inference, ...); saved as a PNG."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    n = 1
+    for j, (label, (mean, ci)) in enumerate(curves.items()):
+        mean, ci = np.asarray(mean, dtype=float), np.asarray(ci, dtype=float)
+        episodes = np.arange(1, len(mean) + 1)
+        n = max(n, len(mean))
+        ax.plot(episodes, mean, marker="o", color=f"C{j}", linewidth=2, label=label)
+        ax.fill_between(episodes, mean - ci, mean + ci, color=f"C{j}", alpha=0.2)
+    _reference_lines(ax, lines)
+    ax.set_xticks(list(range(1, n + 1)))
+    ax.set_xlabel("episode on the new task (1 = prior, k = after k-1 episodes of context)")
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_learning_curves(
+    runs: dict[str, tuple[np.ndarray, np.ndarray]],
+    path: str | Path,
+    lines: dict[str, float] | None = None,
+    title: str = "SAC from scratch on held-out tasks",
+) -> Path:
+    """Learning curves ``label -> (env steps, return)`` on a log step axis, with horizontal reference lines
+    (e.g. VIBMetaSAC's adapted return); saved as a PNG."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for j, (label, (steps, returns)) in enumerate(runs.items()):
+        ax.plot(steps, returns, marker=".", color=f"C{j % 3}", alpha=0.8, linewidth=1, label=label)
+    _reference_lines(ax, lines)
+    ax.set_xscale("log")
+    ax.set_xlabel("env steps on the task (SAC from scratch)")
+    ax.set_ylabel("return")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    _pyplot().close(fig)
     return path

@@ -1,0 +1,305 @@
+"""The markdown table and PNGs of benchmarks/sample_efficiency.py, from its JSON state (partial or complete).
+
+python benchmarks/sample_efficiency_report.py benchmarks/results/sample_efficiency_PointGoal.json
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_vib.evaluation import AdaptationResult, ci95
+from sb3_vib.plotting import plot_adaptation_summary, plot_learning_curves
+
+PROTOCOLS = {"episode": "posterior after every episode (PEARL)", "step": "posterior after every step"}
+
+
+def _score(state: dict[str, Any], value: float) -> float:
+    ref = state.get("references")
+    if not ref:
+        return float("nan")
+    return (value - ref["low"]) / (ref["high"] - ref["low"])
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    return "n/a" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _results(state: dict[str, Any], protocol: str) -> dict[str, AdaptationResult]:
+    return {s: AdaptationResult.from_dict(v[protocol]) for s, v in state["vib"].items() if protocol in v}
+
+
+def _pooled(results: dict[str, AdaptationResult]) -> tuple[np.ndarray, np.ndarray]:
+    """Mean per episode over seeds and tasks, and the 95% CI over seeds (over tasks with one seed)."""
+    if len(results) > 1:
+        per_seed = np.stack([r.curve for r in results.values()])
+        return per_seed.mean(axis=0), ci95(per_seed, axis=0)
+    (only,) = results.values()
+    return only.curve, only.curve_ci95
+
+
+def _match_steps(curve: list[list[float]], threshold: float) -> tuple[float, bool]:
+    """First evaluated step at which SAC's return reaches ``threshold``; else its last step (a lower bound)."""
+    for steps, ret in curve:
+        if ret >= threshold:
+            return float(steps), True
+    return (float(curve[-1][0]) if curve else float("nan")), False
+
+
+def efficiency_rows(state: dict[str, Any], protocol: str, k: int) -> list[dict[str, Any]]:
+    """Per (seed, SAC task): VIBMetaSAC's return on that task after ``k`` episodes of context, SAC's steps to
+    match it and the ratio to the ``k * horizon`` steps VIBMetaSAC spent."""
+    rows = []
+    for seed, res in _results(state, protocol).items():
+        index = {int(t): i for i, t in enumerate(res.task_ids)}
+        for run in state["sac"]:
+            if run["task_id"] not in index or not run["curve"]:
+                continue
+            target = float(res.returns[index[run["task_id"]], k])
+            vib_steps = float(res.episode_lengths[index[run["task_id"]], :k].sum())
+            steps, matched = _match_steps(run["curve"], target)
+            rows.append(
+                dict(
+                    seed=seed,
+                    task_id=run["task_id"],
+                    target=target,
+                    vib_steps=vib_steps,
+                    sac_steps=steps,
+                    matched=matched,
+                    ratio=steps / vib_steps,
+                )
+            )
+    return rows
+
+
+def _ratio_summary(rows: list[dict[str, Any]]) -> str:
+    if not rows:
+        return "n/a"
+    ratios = np.array([r["ratio"] for r in rows])
+    bounds = sum(not r["matched"] for r in rows)
+    text = f"median {np.median(ratios):.0f}x (min {ratios.min():.0f}x, max {ratios.max():.0f}x, n={len(rows)})"
+    return text + (f"; {bounds} of {len(rows)} are lower bounds (SAC never matched)" if bounds else "")
+
+
+def _best(state: dict[str, Any], run: dict[str, Any]) -> str:
+    best = max(c[1] for c in run["curve"])
+    return f"{_fmt(best)} ({_fmt(_score(state, best))})"
+
+
+def markdown(state: dict[str, Any]) -> str:
+    env, horizon = state["env"], state["horizon"]
+    ref = state.get("references") or {}
+    out = [f"# Sample efficiency on new tasks: {env}", ""]
+    if state["status"] != "complete":
+        out += [f"**Partial result** (status: {state['status']}, {state.get('elapsed_s', 0):.0f} s elapsed).", ""]
+    out += [
+        f"Command: `{state['command']}`",
+        "",
+        f"- Date: {state['date']}; machine: {state['machine']}",
+        f"- Seeds: {state['seeds']}; horizon {horizon}; {state['n_train_tasks']} train tasks, every held-out task "
+        "in the meta-test; every meta-test action deterministic, z sampled once per episode (PEARL)",
+        f"- VIBMetaSAC kwargs: `{json.dumps(state['meta_kwargs'])}`",
+        f"- Budgets: `{json.dumps(state['config'])}`",
+    ]
+    if state.get("reused_baselines_from"):
+        out.append(f"- SAC and oracle runs reused from `{state['reused_baselines_from']}`")
+    if ref:
+        out.append(
+            f"- Score 0 = {_fmt(ref['low'])} ({ref['low_desc']}); score 1 = {_fmt(ref['high'])} "
+            f"({ref['high_desc']})"
+            + (f"; heading for the mean goal gives {_fmt(ref['mean_goal'])}" if "mean_goal" in ref else "")
+        )
+    out += [
+        "",
+        "## Meta-training",
+        "",
+        "| seed | env steps | updates | wall time (s) | stopped by time budget |",
+        "|---:|---:|---:|---:|---|",
+    ]
+    for seed, v in state["vib"].items():
+        t = v["train"]
+        out.append(f"| {seed} | {t['env_steps']} | {t['updates']} | {t['wall_s']:.0f} | {t['stopped_early']} |")
+
+    out += [
+        "",
+        "## Adaptation on the held-out tasks (no gradient step)",
+        "",
+        "Mean return over seeds and tasks, ±95% CI over seeds (over tasks with one seed); score in brackets.",
+        "",
+    ]
+    episodes = 0
+    for protocol, label in PROTOCOLS.items():
+        results = _results(state, protocol)
+        if not results:
+            continue
+        mean, ci = _pooled(results)
+        episodes = len(mean)
+        if protocol == "episode":
+            out += [
+                "| protocol | "
+                + " | ".join(
+                    "episode 1 (prior)" if k == 0 else f"after {k} episode{'s' * (k > 1)} ({k * horizon} steps)"
+                    for k in range(episodes)
+                )
+                + " |",
+                "|---|" + "---:|" * episodes,
+            ]
+        out.append(
+            f"| {label} | "
+            + " | ".join(f"{_fmt(m)} ±{_fmt(c)} ({_fmt(_score(state, m))})" for m, c in zip(mean, ci, strict=True))
+            + " |"
+        )
+    for key, label in (("no_inference", "no inference, z ~ prior"), ("no_inference_mean", "no inference, z = 0")):
+        results = _results(state, key)
+        if results:
+            value = float(np.mean([r.returns.mean() for r in results.values()]))
+            out.append(
+                f"| {label} (every episode) | "
+                + " | ".join([f"{_fmt(value)} ({_fmt(_score(state, value))})"] * max(episodes, 1))
+                + " |"
+            )
+    if state.get("oracle"):
+        o = state["oracle"]
+        out.append(
+            f"| oracle SAC, task observed ({o['env_steps']} steps) | "
+            + " | ".join([f"{_fmt(o['mean'])} ({_fmt(_score(state, o['mean']))})"] * max(episodes, 1))
+            + " |"
+        )
+    for seed, res in _results(state, "episode").items():
+        out += [
+            "",
+            f"<details><summary>seed {seed}: every (task, episode) return</summary>",
+            "",
+            res.task_table(),
+            "",
+            "</details>",
+        ]
+
+    out += ["", "## Sample efficiency: SAC from scratch vs VIBMetaSAC", ""]
+    if state["sac"]:
+        out += [
+            "SAC (same nets and gamma, task not observed) evaluated at log-spaced env steps; 'steps to match' is "
+            "the first evaluation at which it reaches VIBMetaSAC's return on the same task after k episodes of "
+            "context; the ratio divides it by the k x horizon steps VIBMetaSAC spent on the task.",
+            "",
+            "| seed | task | k | VIBMetaSAC return (score) | SAC steps to match | ratio |",
+            "|---:|---:|---:|---:|---:|---:|",
+        ]
+        for k in range(1, episodes):
+            for r in efficiency_rows(state, "episode", k):
+                steps = f"{r['sac_steps']:.0f}" if r["matched"] else f"> {r['sac_steps']:.0f}"
+                ratio = f"{r['ratio']:.0f}x" if r["matched"] else f"> {r['ratio']:.0f}x"
+                out.append(
+                    f"| {r['seed']} | {r['task_id']} | {k} | {_fmt(r['target'])} "
+                    f"({_fmt(_score(state, r['target']))}) | {steps} | {ratio} |"
+                )
+        out += ["", "| protocol | k | ratio over (seed, task) |", "|---|---:|---|"]
+        for protocol, label in PROTOCOLS.items():
+            for k in range(1, episodes):
+                out.append(f"| {label} | {k} | {_ratio_summary(efficiency_rows(state, protocol, k))} |")
+        out += [
+            "",
+            "SAC from scratch, best return reached: "
+            + "; ".join(
+                f"task {r['task_id']}: {_best(state, r)} in {r['env_steps']} steps, {r['wall_s']:.0f} s"
+                for r in state["sac"]
+                if r["curve"]
+            ),
+        ]
+    else:
+        out.append("(not run yet)")
+    out += [
+        "",
+        "## Targets",
+        "",
+        *targets(state),
+        "",
+        f"Plots: `{state.get('stem', '')}_adaptation.png`, `{state.get('stem', '')}_from_scratch.png`.",
+    ]
+    if state.get("notes"):
+        out += ["", "## Notes", "", state["notes"]]
+    return "\n".join(out) + "\n"
+
+
+def targets(state: dict[str, Any]) -> list[str]:
+    lines = []
+    episode = _results(state, "episode")
+    if not episode:
+        return ["(no meta-test yet)"]
+    mean, _ = _pooled(episode)
+    k_max = min(2, len(mean) - 1)
+    best_k = max(range(1, k_max + 1), key=lambda k: mean[k])
+    rows = efficiency_rows(state, "episode", best_k)
+    ratio = float(np.median([r["ratio"] for r in rows])) if rows else float("nan")
+    if state["env"].startswith("PointGoal"):
+        score = _score(state, mean[best_k])
+        lines.append(
+            f"- Score >= 0.8 after at most 2 episodes of context: {_fmt(score)} after {best_k} "
+            f"-> {'met' if score >= 0.8 else 'NOT met'}"
+        )
+    else:
+        no_inf = _results(state, "no_inference")
+        value = float(np.mean([r.returns.mean() for r in no_inf.values()])) if no_inf else float("nan")
+        _, ci = _pooled(episode)
+        above = mean[-1] - ci[-1] > value
+        lines.append(
+            f"- Adapted return clearly above no inference: {_fmt(mean[-1])} ±{_fmt(ci[-1])} vs "
+            f"{_fmt(value)} -> {'met' if above else 'NOT met'}"
+        )
+    bound = any(not r["matched"] for r in rows)
+    lines.append(
+        f"- Ratio >= 200x (median over seeds and tasks, k = {best_k}): "
+        f"{'>= ' if bound else ''}{_fmt(ratio, 0)}x -> "
+        + ("met" if ratio >= 200 else ("NOT met" if rows else "not measured yet"))
+    )
+    return lines
+
+
+def write(state: dict[str, Any], stem: Path) -> None:
+    state["stem"] = stem.name
+    stem.with_suffix(".md").write_text(markdown(state))
+    ref = state.get("references") or {}
+    lines = {}
+    if ref:
+        lines[f"oracle ({ref['high_desc']})"] = ref["high"]
+        lines[f"task-agnostic ({ref['low_desc']})"] = ref["low"]
+    if state.get("oracle") and not ref.get("high_desc", "").startswith("oracle SAC"):
+        lines["oracle SAC (task observed)"] = state["oracle"]["mean"]
+    no_inf = _results(state, "no_inference")
+    if no_inf:
+        lines["no inference (z ~ prior)"] = float(np.mean([r.returns.mean() for r in no_inf.values()]))
+    curves = {label: _pooled(_results(state, p)) for p, label in PROTOCOLS.items() if _results(state, p)}
+    if curves:
+        plot_adaptation_summary(
+            curves,
+            stem.parent / f"{stem.name}_adaptation.png",
+            lines,
+            f"VIBMetaSAC on held-out {state['env']} tasks (seeds {state['seeds']})",
+        )
+    if state["sac"]:
+        runs = {
+            f"SAC, task {r['task_id']}": (np.array([c[0] for c in r["curve"]]), np.array([c[1] for c in r["curve"]]))
+            for r in state["sac"]
+            if r["curve"]
+        }
+        sac_lines = {}
+        if curves:
+            mean, _ = curves[PROTOCOLS["episode"]]
+            for k in range(1, len(mean)):
+                sac_lines[f"VIBMetaSAC after {k} episode(s) = {k * state['horizon']} steps"] = float(mean[k])
+        sac_lines.update({k: v for k, v in lines.items() if not k.startswith("task-agnostic")})
+        plot_learning_curves(
+            runs,
+            stem.parent / f"{stem.name}_from_scratch.png",
+            sac_lines,
+            f"SAC from scratch on held-out {state['env']} tasks",
+        )
+
+
+if __name__ == "__main__":
+    path = Path(sys.argv[1])
+    write(json.loads(path.read_text()), path.with_suffix(""))
