@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import RolloutReturn, TrainFreq
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vib.buffers import MetaBatch
+from sb3_vib.faults import critical_section
 
 if TYPE_CHECKING:
     from sb3_vib.vib_meta_sac import VIBMetaSAC
@@ -26,6 +27,10 @@ class Phase(NamedTuple):
     posterior: bool  # z ~ q(z|c) from the task's context storage, else z ~ N(0, I)
     into_context: bool  # the transitions also go to the context storage
     clear_context: bool  # empty the tasks' context storage first
+
+    @property
+    def name(self) -> str:
+        return "posterior" if self.posterior else "prior" if self.clear_context else "initial"
 
 
 class MetaCollectionMixin:
@@ -117,15 +122,18 @@ class MetaCollectionMixin:
             for i in np.flatnonzero(dones):
                 next_obs[i] = infos[i]["terminal_observation"]
                 terminated[i] = float(not infos[i].get("TimeLimit.truncated", False))
-            self.replay_buffer.add(
-                env_tasks[active],
-                obs[active],
-                self.policy.scale_action(actions)[active],
-                rewards[active],
-                next_obs[active],
-                terminated[active],
-                to_context=phase.into_context,
-            )
+            # NaN / inf: raise naming field, task and step, or (on_nan="skip_batch") leave the row out
+            store = self._fault_guard.check_transitions(obs, rewards, next_obs, active, env_tasks, phase.name, counts)
+            with critical_section():  # a SIGINT / SIGTERM waits: rows, positions and sizes stay consistent
+                self.replay_buffer.add(
+                    env_tasks[store],
+                    obs[store],
+                    self.policy.scale_action(actions)[store],
+                    rewards[store],
+                    next_obs[store],
+                    terminated[store],
+                    to_context=phase.into_context,
+                )
             counts += 1
             obs = new_obs
             ended = np.flatnonzero(dones)

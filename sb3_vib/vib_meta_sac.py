@@ -9,21 +9,22 @@ import torch as th
 from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import load_from_pkl
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vib.buffers import MetaBatch, MultiTaskReplayBuffer
 from sb3_vib.collection import MetaCollectionMixin
+from sb3_vib.faults import FaultGuard, interrupts_as_keyboard_interrupt
+from sb3_vib.persistence import PersistenceMixin
 from sb3_vib.policies import VIBMetaSACPolicy, kl_to_standard_normal
-from sb3_vib.validation import check_context_supply, validate_hyperparameters
+from sb3_vib.validation import check_policy_and_spaces, check_schedule, validate_hyperparameters
 from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
 
 SelfVIBMetaSAC = TypeVar("SelfVIBMetaSAC", bound="VIBMetaSAC")
 
 
-class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
+class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, OffPolicyAlgorithm):
     """Meta-RL soft actor-critic with a variational information bottleneck on the task latent z.
 
     Xiang, Dian, Du, Lv, "Variational Information Bottleneck Regularized Deep Reinforcement Learning for Efficient
@@ -71,6 +72,16 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
     :param max_episode_steps: maximum path length (None: the env's TimeLimit)
     :param policy_mean_reg: weight of the actor's mean regulariser in J_pi (PEARL: 1e-3)
     :param policy_std_reg: weight of the actor's log-std regulariser in J_pi (PEARL: 1e-3)
+    :param on_nan: what a NaN / inf does. ``"raise"``: a non-finite loss, reward or observation stops training with
+        a :class:`~sb3_vib.faults.NonFiniteError` naming the loss or field, the train task(s) and the step; the
+        weights are first restored to the last checked state, so no corrupted weights are kept. ``"skip_batch"``:
+        a non-finite update is undone (the model restored to its state before it) and training goes on; a
+        non-finite transition is not stored; 10 failed checks in a row still raise. Counts are logged as
+        ``train/skipped_updates`` and ``rollout/skipped_transitions``
+    :param nan_check_interval: gradient steps between the batched finite checks of the losses (each a restore
+        point); a failed check undoes the updates since the previous one. None: 50 with ``"raise"`` (no cost to
+        speak of), 1 with ``"skip_batch"`` (only the bad batch is undone, at the price of one copy of the
+        networks and optimizer states per step)
     :param stats_window_size: episodes averaged in the rollout logs
     :param tensorboard_log: tensorboard log folder (None: no tensorboard)
     :param policy_kwargs: extra arguments of the policy (``net_arch``, ``encoder_net_arch``, ...)
@@ -118,6 +129,8 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
         max_episode_steps: int | None = None,
         policy_mean_reg: float = 1e-3,
         policy_std_reg: float = 1e-3,
+        on_nan: str = "raise",
+        nan_check_interval: int | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -126,6 +139,8 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        env = maybe_make_env(env, verbose)  # type: ignore[arg-type]
+        check_policy_and_spaces(policy, self.policy_aliases, env)  # before SB3's asserts, with this package's words
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -170,6 +185,8 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
         self.max_episode_steps = max_episode_steps
         self.policy_mean_reg = policy_mean_reg
         self.policy_std_reg = policy_std_reg
+        self.on_nan = on_nan
+        self.nan_check_interval = nan_check_interval
         self.iteration = 0
         self._initial_collection_done = False
         self.log_ent_coef: th.Tensor | None = None
@@ -196,6 +213,7 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
         self._convert_train_freq()
         self._setup_ent_coef()
         self._setup_kl_weight()
+        self._fault_guard = FaultGuard(self, self.on_nan, self.nan_check_interval)
         self.replay_buffer = None  # type: ignore[assignment]
         if self.env is not None:
             self.replay_buffer = self._make_replay_buffer()
@@ -215,11 +233,6 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
                 raise ValueError(f"{name}={given} differs from the given MultiTaskVecEnv's {actual}; pass one of them.")
             setattr(self, name, actual)
         self.task_seed = wrapper.task_seed
-        if self.meta_batch_size > wrapper.n_train_tasks:
-            raise ValueError(
-                f"meta_batch_size={self.meta_batch_size} exceeds n_train_tasks={wrapper.n_train_tasks}: a meta-batch "
-                "holds distinct train tasks; lower meta_batch_size or raise n_train_tasks."
-            )
         if self.max_episode_steps is None:
             specs = env.get_attr("spec", indices=[0])
             horizon = getattr(specs[0], "max_episode_steps", None)
@@ -229,7 +242,7 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
                     "max_episode_steps, wrap it in gymnasium.wrappers.TimeLimit, or pass max_episode_steps."
                 )
             self.max_episode_steps = int(horizon)
-        check_context_supply(self)
+        check_schedule(self, wrapper)
         return env
 
     @property
@@ -298,6 +311,7 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
             "kl_weight_tensor",
             "log_ent_coef",
             "log_kl_weight",
+            "_fault_guard",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -350,12 +364,14 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
         self.policy.set_training_mode(True)
         self._update_learning_rates()
         stats: dict[str, list[th.Tensor]] = {}
+        guard = self._fault_guard.begin()  # reliability (faults.py): restore point, batched finite checks
         for _ in range(gradient_steps):
             task_ids = self._sample_meta_batch()
             context = self._context(self.replay_buffer.sample_context(task_ids, self.context_batch_size))
             batch = self.replay_buffer.sample(task_ids, batch_size)
-            for key, value in self._gradient_step(context, batch).items():
+            for key, value in guard.step(task_ids, self._gradient_step, context, batch).items():
                 stats.setdefault(key, []).append(value)
+        guard.end()  # reliability: check the steps since the last check
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in stats.items():
             self.logger.record(f"train/{key}", th.stack(values).mean().item())
@@ -453,8 +469,16 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfVIBMetaSAC:
-        """Meta-train for ``total_timesteps`` env steps (all tasks together); ``log_interval`` counts iterations."""
-        return super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+        """Meta-train for ``total_timesteps`` env steps (all tasks together); ``log_interval`` counts iterations.
+
+        SIGTERM raises KeyboardInterrupt here as Ctrl-C does, at the end of the current gradient step or buffer
+        write, so an interrupted model is consistent and can be saved. To resume, ``load`` a checkpoint (see
+        :class:`~sb3_vib.persistence.IterationCheckpointCallback`), ``load_replay_buffer`` and call
+        ``learn(remaining, reset_num_timesteps=False)``."""
+        with interrupts_as_keyboard_interrupt():
+            return super().learn(
+                total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
+            )
 
     # -- adaptation ----------------------------------------------------------------------------------------------
     def adapt(self, context: Any, env_indices: Any = None, sample: bool = False) -> th.Tensor:
@@ -466,39 +490,3 @@ class VIBMetaSAC(MetaCollectionMixin, OffPolicyAlgorithm):
     def reset_latent(self, n_envs: int = 1) -> None:
         """Forget any adaptation: act on the prior mean again."""
         self.policy.reset_latent(n_envs)
-
-    @classmethod
-    def load(  # type: ignore[override]
-        cls: type[SelfVIBMetaSAC],
-        path: Any,
-        env: GymEnv | str | None = None,
-        device: th.device | str = "auto",
-        custom_objects: dict[str, Any] | None = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        **kwargs: Any,
-    ) -> SelfVIBMetaSAC:
-        """SB3's ``load``, also taking an env id; ``env=None`` loads for prediction only, with no env and no
-        training buffers. Only load .zip files from a trusted source: SB3 files contain pickled objects."""
-        if isinstance(env, str):
-            env = maybe_make_env(env, 0)
-        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-
-    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
-        """Load a MultiTaskReplayBuffer saved with :meth:`save_replay_buffer`, checking it fits this model."""
-        buffer = load_from_pkl(path, self.verbose)
-        if not isinstance(buffer, MultiTaskReplayBuffer):
-            raise TypeError(f"{path} holds a {type(buffer).__name__}, not a MultiTaskReplayBuffer of VIBMetaSAC.")
-        expected = (
-            self.n_train_tasks,
-            int(np.prod(self.observation_space.shape)),
-            int(np.prod(self.action_space.shape)),
-        )  # type: ignore[arg-type]
-        if (buffer.n_tasks, buffer.obs_dim, buffer.action_dim) != expected:
-            raise ValueError(
-                f"The replay buffer in {path} has (n_tasks, obs_dim, action_dim) = "
-                f"{(buffer.n_tasks, buffer.obs_dim, buffer.action_dim)}, but this model has {expected}."
-            )
-        buffer.device = self.device
-        self.replay_buffer = buffer
-        self._initial_collection_done = bool((buffer.sizes > 0).any())
