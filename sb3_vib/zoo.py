@@ -1,0 +1,590 @@
+"""rl-zoo3 integration: ``rl_zoo3 train|enjoy --algo vibmeta``, ``-optimize``, plots; ``python -m sb3_vib.zoo``.
+
+The zoo has no plugin mechanism: ``--algo`` choices come from ``rl_zoo3.utils.ALGOS``. :func:`register` adds
+
+- ``"vibmeta": VIBMetaSAC`` to ``rl_zoo3.utils.ALGOS`` (train, enjoy, plots);
+- :func:`sample_vibmeta_params` / :func:`convert_vibmeta_params` to ``rl_zoo3.hyperparams_opt``'s
+  ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER`` (``-optimize``, ``--trial-id``);
+- in ``rl_zoo3.exp_manager``: the ``--eval-freq`` EvalCallback and the ``-optimize`` TrialEvalCallback become
+  subclasses that, for VIBMetaSAC only, evaluate on held-out test tasks (the first with the prior latent, the
+  second with the meta-test protocol: the trial's objective is the adapted return); a yml ``MetaEvalCallback``
+  gets the run folder for ``best_model.zip`` / ``evaluations.npz``;
+- in ``rl_zoo3.enjoy``: for ``--algo vibmeta`` the env plays the held-out tasks in turn and the policy adapts
+  online, re-inferring z from the episodes it has played on the current task (:class:`HeldOutTaskVecEnv`).
+
+For every other algorithm the zoo behaves as before. Two ways to run it:
+
+- ``rl_zoo3 train --algo vibmeta ...``: the ``sb3_vib_zoo.pth`` file that ``pip install`` puts in
+  site-packages imports the tiny ``_sb3_vib_zoo_hook`` module at interpreter start; it imports nothing else, and
+  calls :func:`patch_module` right after each of those four zoo modules is imported. ``SB3_VIB_NO_ZOO_HOOK=1``
+  switches it off.
+- ``python -m sb3_vib.zoo train|enjoy|plot_train|all_plots|plot_from_file ...``: registers explicitly, then runs
+  the zoo's script with the remaining arguments (works with the hook switched off).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import os
+import sys
+import threading
+import warnings
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, unwrap_vec_normalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from sb3_vib.callbacks import MetaEvalCallback, kept_latent
+from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
+from sb3_vib.vib_meta_sac import VIBMetaSAC
+
+ALGO = "vibmeta"
+HOOK_ENV_VAR = "SB3_VIB_NO_ZOO_HOOK"
+ZOO_MODULES = ("rl_zoo3.utils", "rl_zoo3.hyperparams_opt", "rl_zoo3.exp_manager", "rl_zoo3.enjoy")
+SCRIPTS = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
+
+# Per optimisation thread: the ExperimentManager's base hyperparameters and the yml's MetaEvalCallback kwargs
+_TRIAL_CONTEXT = threading.local()
+
+
+# -- registration ----------------------------------------------------------------------------------------------------
+def register() -> None:
+    """Make ``vibmeta`` known to rl_zoo3 (idempotent): import the zoo's modules and patch each."""
+    for name in ZOO_MODULES:
+        patch_module(name, importlib.import_module(name))
+
+
+def patch_module(name: str, module: ModuleType) -> None:
+    """Patch one rl_zoo3 module right after its import (called by the startup hook, and by :func:`register`)."""
+    patch = _PATCHES.get(name)
+    if patch is None or module.__dict__.get("_sb3_vib_patched"):
+        return
+    patch(module)
+    module._sb3_vib_patched = True  # type: ignore[attr-defined]
+
+
+def is_vibmeta(algo: str | None) -> bool:
+    """Whether the zoo's ``--algo`` name stands for VIBMetaSAC (or a subclass)."""
+    from rl_zoo3.utils import ALGOS
+
+    cls = ALGOS.get(algo) if algo is not None else None
+    return isinstance(cls, type) and issubclass(cls, VIBMetaSAC)
+
+
+def _patch_utils(module: ModuleType) -> None:
+    module.ALGOS[ALGO] = VIBMetaSAC
+
+
+def _patch_hyperparams_opt(module: ModuleType) -> None:
+    module.HYPERPARAMS_SAMPLER[ALGO] = sample_vibmeta_params
+    module.HYPERPARAMS_CONVERTER[ALGO] = convert_vibmeta_params
+
+
+def _patch_exp_manager(module: ModuleType) -> None:
+    module.EvalCallback = ZooEvalCallback
+    module.TrialEvalCallback = _trial_eval_callback_class(module.TrialEvalCallback)
+    manager = module.ExperimentManager
+    manager.create_callbacks = _wrap_create_callbacks(manager.create_callbacks)
+    manager.objective = _wrap_objective(manager.objective)
+
+
+def _patch_enjoy(module: ModuleType) -> None:
+    module.enjoy = _wrap_enjoy(module.enjoy)
+
+
+_PATCHES: dict[str, Callable[[ModuleType], None]] = {
+    "rl_zoo3.utils": _patch_utils,
+    "rl_zoo3.hyperparams_opt": _patch_hyperparams_opt,
+    "rl_zoo3.exp_manager": _patch_exp_manager,
+    "rl_zoo3.enjoy": _patch_enjoy,
+}
+
+
+# -- held-out tasks, one after the other -----------------------------------------------------------------------------
+class HeldOutTaskVecEnv(VecEnvWrapper):
+    """Play a model's held-out test tasks in turn, ``episodes_per_task`` episodes each, optionally adapting online.
+
+    At ``reset()`` sub-env ``i`` gets test task ``i``; after ``episodes_per_task`` episodes it moves on by
+    ``num_envs`` tasks (wrapping around), reset at once so that the next episode is on the new task. With
+    ``adapt=True`` (``rl_zoo3 enjoy``), after every episode the model's policy is conditioned on the posterior of
+    all transitions played so far on the sub-env's current task (the first episode of a task acts on the prior):
+    the meta-test protocol of :func:`~sb3_vib.evaluation.evaluate_adaptation`, online, with no gradient step.
+    With ``adapt=False`` (the zoo's ``--eval-freq`` EvalCallback) it only picks the tasks.
+
+    The tasks are those of the MultiTaskVecEnv inside ``venv`` or, without one, of a MultiTaskVecEnv with the
+    model's ``n_train_tasks`` / ``n_test_tasks`` / ``task_seed``. :meth:`attach` a model before the first reset.
+
+    :param venv: VecEnv of the model's task family
+    :param episodes_per_task: episodes on each task before the next one
+    :param verbose: 1 prints a line at every episode start of sub-env 0 and a summary at ``close()``
+    """
+
+    def __init__(self, venv: VecEnv, episodes_per_task: int = 3, verbose: int = 0):
+        super().__init__(venv)
+        if episodes_per_task < 1:
+            raise ValueError(f"episodes_per_task must be >= 1, got {episodes_per_task}.")
+        self.episodes_per_task = int(episodes_per_task)
+        self.verbose = verbose
+        self.model: VIBMetaSAC | None = None
+        self.adapt = False
+        self.sample_latent = True
+        self.task_env: MultiTaskVecEnv | None = None
+        self.results: list[tuple[int, list[float]]] = []  # (test task id, its episode returns) per visit
+        self._slot = np.arange(self.num_envs)
+        self._episode = np.zeros(self.num_envs, dtype=np.int64)
+        self._returns = np.zeros(self.num_envs)
+        self._contexts: list[list[np.ndarray]] = [[] for _ in range(self.num_envs)]
+        self._visits: list[list[float]] = [[] for _ in range(self.num_envs)]
+        self._obs: np.ndarray | None = None
+        self._actions: np.ndarray | None = None
+        self._announce = False
+
+    def attach(self, model: VIBMetaSAC, adapt: bool = True, sample_latent: bool = True) -> HeldOutTaskVecEnv:
+        """Use ``model``'s task split; with ``adapt``, condition its policy on each sub-env's task context."""
+        task_env = find_multitask_wrapper(self.venv)
+        if task_env is None:
+            task_env = MultiTaskVecEnv(self.venv, model.n_train_tasks, model.n_test_tasks, model.task_seed)
+            self.venv = task_env
+        else:
+            given = (task_env.n_train_tasks, task_env.n_test_tasks, task_env.task_seed)
+            expected = (model.n_train_tasks, model.n_test_tasks, model.task_seed)
+            if given != expected:
+                raise ValueError(
+                    f"The env's MultiTaskVecEnv has (n_train_tasks, n_test_tasks, task_seed) = {given} but the model "
+                    f"was trained with {expected}: its test tasks would not be the held-out ones."
+                )
+        if task_env.n_test_tasks == 0:
+            raise ValueError("The model's task split has no test task (n_test_tasks=0): nothing is held out.")
+        self.model, self.task_env, self.adapt, self.sample_latent = model, task_env, adapt, sample_latent
+        if adapt:
+            model.policy.reset_latent(self.num_envs)
+        return self
+
+    @property
+    def test_task_ids(self) -> np.ndarray:
+        assert self.task_env is not None
+        return self.task_env.test_task_ids
+
+    def _task_of(self, env_idx: int) -> int:
+        ids = self.test_task_ids
+        return int(ids[self._slot[env_idx] % len(ids)])
+
+    def reset(self) -> VecEnvObs:
+        if self.task_env is None:
+            raise RuntimeError("HeldOutTaskVecEnv.attach(model) must be called before reset().")
+        self._slot = np.arange(self.num_envs)
+        self.task_env.set_task_ids([self._task_of(i) for i in range(self.num_envs)])
+        obs = self.venv.reset()
+        self._episode[:] = 0
+        self._returns[:] = 0.0
+        self._contexts = [[] for _ in range(self.num_envs)]
+        for i in range(self.num_envs):
+            self._start_visit(i)
+            self._infer(i)
+        self._obs = np.array(obs, dtype=np.float32, copy=True)
+        self._announce = True
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self._announce and self.verbose >= 1:
+            self._print_episode_start()
+        self._announce = False
+        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, -1)
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        assert self._obs is not None and self._actions is not None
+        for i in range(self.num_envs):
+            next_obs = infos[i]["terminal_observation"] if dones[i] else obs[i]
+            row = [self._obs[i].ravel(), self._actions[i], [rewards[i]], np.asarray(next_obs, np.float32).ravel()]
+            self._contexts[i].append(np.concatenate(row).astype(np.float32))
+            self._returns[i] += rewards[i]
+        for i in np.flatnonzero(dones):
+            self._visits[i].append(float(self._returns[i]))
+            self._returns[i] = 0.0
+            self._episode[i] += 1
+            if self._episode[i] >= self.episodes_per_task:
+                self._slot[i] += self.num_envs
+                self.task_env.set_task_ids([self._task_of(i)], indices=[i])  # type: ignore[union-attr]
+                obs[i] = self._reset_now(i)
+                self._episode[i] = 0
+                self._contexts[i] = []
+                self._start_visit(i)
+            self._infer(i)
+            self._announce |= i == 0
+        self._obs = np.array(obs, dtype=np.float32, copy=True)
+        return obs, rewards, dones, infos
+
+    def _start_visit(self, env_idx: int) -> None:
+        self._visits[env_idx] = []
+        self.results.append((self._task_of(env_idx), self._visits[env_idx]))
+
+    def _reset_now(self, env_idx: int) -> np.ndarray:
+        """Reset sub-env ``env_idx`` so that its new task is in force from the next step."""
+        result = self.venv.env_method("reset", indices=[env_idx])[0]
+        obs = np.asarray(result[0] if isinstance(result, tuple) else result, dtype=np.float32)
+        vec_normalize = unwrap_vec_normalize(self.venv)
+        return vec_normalize.normalize_obs(obs) if vec_normalize is not None else obs
+
+    def _infer(self, env_idx: int) -> None:
+        """z of sub-env ``env_idx`` from the posterior of its task's transitions (the prior for none)."""
+        if not self.adapt or self.model is None:
+            return
+        context = self._context(env_idx)
+        self.model.policy.adapt([context], env_indices=[env_idx], sample=self.sample_latent)
+
+    def _context(self, env_idx: int) -> np.ndarray:
+        assert self.task_env is not None
+        rows = self._contexts[env_idx]
+        width = 2 * self.task_env.obs_dim + self.task_env.action_dim + 1
+        return np.stack(rows) if rows else np.zeros((0, width), dtype=np.float32)
+
+    def _print_episode_start(self) -> None:
+        task_id, n = self._task_of(0), len(self._contexts[0])
+        assert self.task_env is not None
+        latent = "" if not self.adapt else (", z ~ prior" if n == 0 else f", z ~ posterior of {n} transitions")
+        position = int(np.flatnonzero(self.test_task_ids == task_id)[0]) + 1
+        print(
+            f"[sb3-vib] held-out task {task_id} ({position}/{len(self.test_task_ids)}) "
+            f"{_short(self.task_env.tasks[task_id])}: episode {self._episode[0] + 1}/{self.episodes_per_task}{latent}"
+        )
+
+    def summary(self) -> str | None:
+        """Mean return per episode of context over the tasks played to the end, or None before one is."""
+        complete = [returns for _, returns in self.results if len(returns) == self.episodes_per_task]
+        if not complete:
+            return None
+        curve = np.mean(complete, axis=0)
+        parts = [f"episode {k + 1}{' (prior)' if k == 0 and self.adapt else ''}: {v:.2f}" for k, v in enumerate(curve)]
+        kind = "online adaptation" if self.adapt else "held-out tasks"
+        return f"[sb3-vib] {kind} over {len(complete)} held-out task visit(s), mean return per episode: " + ", ".join(
+            parts
+        )
+
+    def close(self) -> None:
+        if self.verbose >= 1 and (line := self.summary()) is not None:
+            print(line)
+        self.venv.close()
+
+
+def _short(task: dict[str, Any]) -> str:
+    def fmt(value: Any) -> Any:
+        if isinstance(value, float):
+            return round(value, 3)
+        if isinstance(value, list | tuple):
+            return [fmt(v) for v in value]
+        return value
+
+    return str({key: fmt(value) for key, value in task.items()})
+
+
+# -- the zoo's evaluation callbacks ----------------------------------------------------------------------------------
+class ZooEvalCallback(EvalCallback):
+    """The zoo's ``--eval-freq`` EvalCallback: SB3's EvalCallback, which for VIBMetaSAC evaluates the policy on
+    the prior latent (no adaptation: z = 0, the prior mean) on held-out test tasks, one task per episode, the
+    same tasks at every evaluation. The adapted return is MetaEvalCallback's job."""
+
+    def _init_callback(self) -> None:
+        if not isinstance(self.model, VIBMetaSAC):
+            super()._init_callback()
+            return
+        with warnings.catch_warnings():  # the training env is a MultiTaskVecEnv, the eval env plays held-out tasks
+            warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+            super()._init_callback()
+        if not isinstance(self.eval_env, HeldOutTaskVecEnv):
+            self.eval_env = HeldOutTaskVecEnv(self.eval_env, episodes_per_task=1).attach(self.model, adapt=False)
+
+    def _on_step(self) -> bool:
+        if isinstance(self.model, VIBMetaSAC) and self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            with kept_latent(self.model.policy):
+                self.model.reset_latent()
+                return super()._on_step()
+        return super()._on_step()
+
+
+def _trial_eval_callback_class(base: type) -> type:
+    """A subclass of the zoo's TrialEvalCallback whose objective for VIBMetaSAC is the adapted return on held-out
+    tasks (MetaEvalCallback's protocol, with the yml's MetaEvalCallback settings); other models: unchanged."""
+
+    class ZooTrialEvalCallback(base):  # type: ignore[misc, valid-type]
+        def __init__(self, *args: Any, **kwargs: Any):
+            super().__init__(*args, **kwargs)
+            self.meta_eval_kwargs = dict(getattr(_TRIAL_CONTEXT, "meta_eval_kwargs", None) or {})
+            self.meta_eval: MetaEvalCallback | None = None
+
+        def _init_callback(self) -> None:
+            if not isinstance(self.model, VIBMetaSAC):
+                super()._init_callback()
+                return
+            keys = ("n_eval_tasks", "n_episodes", "deterministic", "sample_latent")
+            settings = {k: self.meta_eval_kwargs[k] for k in keys if k in self.meta_eval_kwargs}
+            log_dir = os.path.dirname(self.log_path) if self.log_path is not None else None
+            self.meta_eval = MetaEvalCallback(
+                self.eval_env,
+                eval_freq=0,
+                best_model_save_path=self.best_model_save_path,
+                log_path=log_dir,
+                verbose=self.verbose,
+                **settings,
+            )
+            self.meta_eval.init_callback(self.model)
+
+        def _on_step(self) -> bool:
+            if self.meta_eval is None:
+                return super()._on_step()
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                return self._evaluate_and_report()
+            return True
+
+        def _on_training_end(self) -> None:
+            if self.meta_eval is not None and self.eval_idx == 0:
+                self._evaluate_and_report()  # a trial shorter than eval_freq still gets its objective
+
+        def _evaluate_and_report(self) -> bool:
+            assert self.meta_eval is not None
+            result = self.meta_eval.evaluate()
+            self.last_mean_reward = result.adapted_return
+            self.best_mean_reward = max(self.best_mean_reward, result.adapted_return)
+            self.eval_idx += 1
+            self.trial.set_user_attr("adapted_return", result.adapted_return)
+            self.trial.set_user_attr("prior_return", result.prior_return)
+            self.trial.report(self.last_mean_reward, self.eval_idx)
+            if self.trial.should_prune():
+                self.is_pruned = True
+                return False
+            return True
+
+    ZooTrialEvalCallback.__qualname__ = ZooTrialEvalCallback.__name__
+    return ZooTrialEvalCallback
+
+
+def _callback_entries(spec: Any) -> list[Any]:
+    """The yml ``callback:`` value as a list of entries (a class name, or ``{class name: kwargs}``)."""
+    if spec is None:
+        return []
+    return list(spec) if isinstance(spec, list | tuple) else [spec]
+
+
+def _is_meta_eval_entry(entry: Any) -> bool:
+    name = next(iter(entry)) if isinstance(entry, dict) else entry
+    if isinstance(name, MetaEvalCallback):
+        return True
+    if not isinstance(name, str) or "." not in name:
+        return isinstance(name, type) and issubclass(name, MetaEvalCallback)
+    module_name, _, attr = name.rpartition(".")
+    try:
+        cls = getattr(importlib.import_module(module_name), attr)
+    except (ImportError, AttributeError):
+        return False
+    return isinstance(cls, type) and issubclass(cls, MetaEvalCallback)
+
+
+def meta_eval_kwargs(spec: Any) -> dict[str, Any]:
+    """The keyword arguments of the first MetaEvalCallback in a yml ``callback:`` value ({} if none)."""
+    for entry in _callback_entries(spec):
+        if _is_meta_eval_entry(entry):
+            return dict(next(iter(entry.values())) or {}) if isinstance(entry, dict) else {}
+    return {}
+
+
+def _wrap_create_callbacks(original: Callable) -> Callable:
+    @functools.wraps(original)
+    def create_callbacks(self: Any) -> None:
+        original(self)
+        if not is_vibmeta(self.algo):
+            return
+        metas = [cb for cb in self.callbacks if isinstance(cb, MetaEvalCallback)]
+        for cb in metas:
+            if cb.best_model_save_path is None and cb.log_path is None:
+                cb.best_model_save_path = cb.log_path = self.save_path
+        if not metas:
+            return
+        # best_model.zip and evaluations.npz of the run folder are MetaEvalCallback's (the adapted return); the
+        # zoo's prior-latent EvalCallback writes its own under prior_eval/
+        for cb in self.callbacks:
+            if isinstance(cb, EvalCallback) and cb.best_model_save_path == self.save_path:
+                cb.best_model_save_path = os.path.join(self.save_path, "prior_eval")
+                cb.log_path = os.path.join(self.save_path, "prior_eval", "evaluations")
+
+    return create_callbacks
+
+
+def _wrap_objective(original: Callable) -> Callable:
+    @functools.wraps(original)
+    def objective(self: Any, trial: Any) -> float:
+        if not is_vibmeta(self.algo):
+            return original(self, trial)
+        import optuna
+
+        if not hasattr(self, "_sb3_vib_meta_eval_kwargs"):
+            # The trial's own evaluation is the meta-test: drop the yml's MetaEvalCallback from the trials, and
+            # let the trial evaluation use its settings.
+            entries = _callback_entries(self.specified_callbacks)
+            self._sb3_vib_meta_eval_kwargs = meta_eval_kwargs(entries)
+            self.specified_callbacks = [e for e in entries if not _is_meta_eval_entry(e)]
+        _TRIAL_CONTEXT.hyperparams = self._hyperparams
+        _TRIAL_CONTEXT.meta_eval_kwargs = self._sb3_vib_meta_eval_kwargs
+        try:
+            return original(self, trial)
+        except ValueError as exc:  # sampled values VIBMetaSAC refuses at construction (its errors say why)
+            print(f"Trial {trial.number} pruned: {exc}")
+            raise optuna.exceptions.TrialPruned(str(exc)) from exc
+        finally:
+            _TRIAL_CONTEXT.hyperparams = _TRIAL_CONTEXT.meta_eval_kwargs = None
+
+    return objective
+
+
+# -- hyperparameter search -------------------------------------------------------------------------------------------
+NET_ARCHS = {"small": [64, 64], "medium": [256, 256], "big": [300, 300, 300]}  # big: Table 2's actor / critics / V
+ENCODER_NET_ARCHS = {"small": [64, 64], "medium": [128, 128], "big": [200, 200, 200]}  # big: Table 2's encoder
+
+
+def sample_vibmeta_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """Optuna sampler of VIBMetaSAC hyperparameters (``HYPERPARAMS_SAMPLER["vibmeta"]``).
+
+    Searches the learning rate, the VIB constraint (a fixed ``kl_weight`` beta, or a ``target_kl`` I_c that tunes
+    beta by dual ascent), ``latent_dim``, the network sizes, ``batch_size`` and ``context_batch_size``, and the
+    temperature (``reward_scale`` with ``ent_coef`` 1 or "auto"). The task schedule stays the yml's;
+    ``context_batch_size`` is capped to what that schedule gives a task's context.
+    """
+    params: dict[str, Any] = {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+        "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256, 512]),
+        "context_batch_size": trial.suggest_categorical("context_batch_size", [32, 64, 100, 128, 256]),
+        "latent_dim": trial.suggest_categorical("latent_dim", [2, 5, 8, 16]),
+        "net_arch": trial.suggest_categorical("net_arch", list(NET_ARCHS)),
+        "encoder_net_arch": trial.suggest_categorical("encoder_net_arch", list(ENCODER_NET_ARCHS)),
+        "reward_scale": trial.suggest_float("reward_scale", 1.0, 200.0, log=True),
+        "ent_coef": trial.suggest_categorical("ent_coef", ["fixed", "auto"]),
+        "kl_mode": trial.suggest_categorical("kl_mode", ["kl_weight", "target_kl"]),
+    }
+    if params["kl_mode"] == "kl_weight":
+        params["kl_weight"] = trial.suggest_float("kl_weight", 1e-3, 10.0, log=True)
+    else:
+        params["target_kl"] = trial.suggest_float("target_kl", 0.1, 10.0, log=True)
+    hyperparams = convert_vibmeta_params(params)
+    base = getattr(_TRIAL_CONTEXT, "hyperparams", None) or {}
+    hyperparams["policy_kwargs"] = {**(base.get("policy_kwargs") or {}), **hyperparams["policy_kwargs"]}
+    supply = max(int(base.get("initial_steps_per_task", 2000)), int(base.get("prior_steps", 400)), 1)
+    if hyperparams["context_batch_size"] > supply:
+        hyperparams["context_batch_size"] = supply
+        trial.set_user_attr("context_batch_size", supply)
+    return hyperparams
+
+
+def convert_vibmeta_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """Optuna trial params -> VIBMetaSAC keyword arguments (``HYPERPARAMS_CONVERTER["vibmeta"]``)."""
+    hyperparams = dict(sampled_params)
+    hyperparams.pop("kl_mode", None)
+    hyperparams["ent_coef"] = "auto" if hyperparams.get("ent_coef") == "auto" else 1.0
+    hyperparams["policy_kwargs"] = {
+        "net_arch": NET_ARCHS[hyperparams.pop("net_arch", "big")],
+        "encoder_net_arch": ENCODER_NET_ARCHS[hyperparams.pop("encoder_net_arch", "big")],
+    }
+    return hyperparams
+
+
+# -- enjoy -----------------------------------------------------------------------------------------------------------
+def _argv_option(name: str, default: Any = None, type_: Callable = str) -> Any:
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument(name, default=default, type=type_)
+    try:
+        args, _ = parser.parse_known_args(sys.argv[1:])
+    except SystemExit:
+        return default
+    return getattr(args, name.lstrip("-").replace("-", "_"))
+
+
+def _wrap_enjoy(original: Callable) -> Callable:
+    @functools.wraps(original)
+    def enjoy() -> None:
+        algo = _argv_option("--algo")
+        if not is_vibmeta(algo):
+            return original()
+        module = sys.modules[original.__module__]
+        create_test_env, algos = module.create_test_env, module.ALGOS
+        verbose = _argv_option("--verbose", 1, int)
+        envs: list[HeldOutTaskVecEnv] = []
+        settings: dict[str, Any] = {}
+
+        def create_held_out_env(*args: Any, **kwargs: Any) -> VecEnv:
+            settings.update(meta_eval_kwargs((kwargs.get("hyperparams") or {}).get("callback")))
+            env = HeldOutTaskVecEnv(create_test_env(*args, **kwargs), settings.get("n_episodes", 3), verbose)
+            envs.append(env)
+            return env
+
+        class Loader:
+            """Loads the model for prediction only (no env, no buffers) and plugs it into the enjoy env."""
+
+            @staticmethod
+            def load(path: str, *args: Any, **kwargs: Any) -> VIBMetaSAC:
+                # enjoy overrides learning_rate with 0.0 to load old pickles; VIBMetaSAC refuses a zero rate and
+                # loads its own schedules, so keep the saved ones
+                custom_objects = dict(kwargs.pop("custom_objects", None) or {})
+                custom_objects.pop("learning_rate", None)
+                custom_objects.pop("lr_schedule", None)
+                model = algos[algo].load(path, *args, custom_objects=custom_objects, **kwargs)
+                if envs:
+                    envs[-1].attach(model, adapt=True, sample_latent=settings.get("sample_latent", True))
+                    if verbose >= 1:
+                        bare = model.get_env() is None and model.replay_buffer is None
+                        print(
+                            f"[sb3-vib] meta-test on {len(envs[-1].test_task_ids)} held-out tasks, "
+                            f"{envs[-1].episodes_per_task} episodes each: the first on the prior, then z is "
+                            "re-inferred after every episode from the task's transitions (no gradient step)"
+                            + ("; model loaded with no env and no replay buffer" if bare else "")
+                        )
+                return model
+
+        module.create_test_env, module.ALGOS = create_held_out_env, {**algos, algo: Loader}
+        try:
+            return original()
+        finally:
+            module.create_test_env, module.ALGOS = create_test_env, algos
+
+    return enjoy
+
+
+# -- command line ----------------------------------------------------------------------------------------------------
+USAGE = f"""usage: python -m sb3_vib.zoo {{{",".join(SCRIPTS)}}} [zoo arguments ...]
+
+Registers VIBMetaSAC with rl_zoo3 as --algo {ALGO}, then runs the zoo's script, e.g.
+  python -m sb3_vib.zoo train --algo {ALGO} --env PointGoal-v0 -conf zoo_configs/vibmeta.yml
+  python -m sb3_vib.zoo enjoy --algo {ALGO} --env PointGoal-v0 -f logs/ --no-render -n 400
+"""
+
+
+def _script(name: str) -> Callable[[], Any]:
+    if name in ("train", "enjoy"):
+        return getattr(importlib.import_module(f"rl_zoo3.{name}"), name)
+    return getattr(importlib.import_module(f"rl_zoo3.plots.{name}"), name)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0
+    command, rest = argv[0], argv[1:]
+    if command not in SCRIPTS:
+        print(f"Unknown script {command!r}; use one of {', '.join(SCRIPTS)}.\n\n{USAGE}", file=sys.stderr)
+        return 2
+    register()
+    sys.argv = [f"{os.path.basename(sys.argv[0])} {command}", *rest]
+    _script(command)()
+    return 0
+
+
+if __name__ == "__main__":
+    # Run the importable module's main(), so that one copy of this module (sb3_vib.zoo, not __main__) does the patching
+    from sb3_vib.zoo import main as _main
+
+    sys.exit(_main())
