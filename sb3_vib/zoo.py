@@ -51,6 +51,7 @@ SCRIPTS = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
 
 # Per optimisation thread: the ExperimentManager's base hyperparameters and the yml's MetaEvalCallback kwargs
 _TRIAL_CONTEXT = threading.local()
+_OBJECTIVE_LOCK = threading.Lock()
 
 
 # -- registration ----------------------------------------------------------------------------------------------------
@@ -423,12 +424,13 @@ def _wrap_objective(original: Callable) -> Callable:
             return original(self, trial)
         import optuna
 
-        if not hasattr(self, "_sb3_vib_meta_eval_kwargs"):
-            # The trial's own evaluation is the meta-test: drop the yml's MetaEvalCallback from the trials, and
-            # let the trial evaluation use its settings.
-            entries = _callback_entries(self.specified_callbacks)
-            self._sb3_vib_meta_eval_kwargs = meta_eval_kwargs(entries)
-            self.specified_callbacks = [e for e in entries if not _is_meta_eval_entry(e)]
+        with _OBJECTIVE_LOCK:  # --n-jobs > 1 runs objectives in threads
+            if not hasattr(self, "_sb3_vib_meta_eval_kwargs"):
+                # The trial's own evaluation is the meta-test: drop the yml's MetaEvalCallback from the trials,
+                # and let the trial evaluation use its settings.
+                entries = _callback_entries(self.specified_callbacks)
+                self._sb3_vib_meta_eval_kwargs = meta_eval_kwargs(entries)
+                self.specified_callbacks = [e for e in entries if not _is_meta_eval_entry(e)]
         _TRIAL_CONTEXT.hyperparams = self._hyperparams
         _TRIAL_CONTEXT.meta_eval_kwargs = self._sb3_vib_meta_eval_kwargs
         try:

@@ -17,6 +17,7 @@ import pytest
 import yaml
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.utils import ConstantSchedule
 
 from sb3_vib import MultiTaskVecEnv, VIBMetaSAC
 from sb3_vib.callbacks import MetaEvalCallback
@@ -143,6 +144,8 @@ def test_yml_has_one_entry_per_env_mirroring_the_presets():
     for env_id in ENV_SPECS:
         entry = config[env_id]
         preset = get_preset(env_id)
+        if preset["meta_batch_size"] > preset["n_train_tasks"]:  # a preset VIBMetaSAC refuses (distinct tasks)
+            preset["meta_batch_size"] = preset["n_train_tasks"]
         for key, value in preset.items():
             assert entry[key] == value, f"{env_id}: {key} is {entry[key]} in the yml but {value} in presets.py"
         assert entry["policy"] == "MlpPolicy"
@@ -151,6 +154,17 @@ def test_yml_has_one_entry_per_env_mirroring_the_presets():
         (callback,) = entry["callback"]
         assert next(iter(callback)) == "sb3_vib.callbacks.MetaEvalCallback"
         MetaEvalCallback(**callback["sb3_vib.callbacks.MetaEvalCallback"])  # the zoo instantiates it like this
+
+
+def test_every_yml_entry_builds_a_model():
+    """As the zoo builds them: keyword arguments of VIBMetaSAC, the learning rate as a schedule."""
+    config = yaml.safe_load(ZOO_YML.read_text())
+    for env_id in ENV_SPECS:
+        kwargs = {k: v for k, v in config[env_id].items() if k not in ("n_timesteps", "callback")}
+        kwargs["learning_rate"] = ConstantSchedule(kwargs["learning_rate"])
+        model = VIBMetaSAC(env=env_id, **kwargs)
+        assert (model.n_train_tasks, model.n_test_tasks) == (config[env_id]["n_train_tasks"], kwargs["n_test_tasks"])
+        model.env.close()
 
 
 # -- callbacks, in-process -------------------------------------------------------------------------------------------

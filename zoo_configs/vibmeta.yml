@@ -97,7 +97,8 @@ HalfCheetahVel-v0:
         eval_freq: 50000
         n_episodes: 3
 
-# PEARL cheetah-dir.json: 2 / 2 directions, meta-batch 4, 1000 prior + 1000 posterior steps, embedding batch 256
+# PEARL cheetah-dir.json: 2 / 2 directions, 1000 prior + 1000 posterior steps, embedding batch 256; PEARL's meta-batch
+# 4 draws the 2 tasks with replacement, VIBMetaSAC's meta-batch holds distinct tasks: 2
 HalfCheetahFwdBack-v0:
   <<: *table2
   n_timesteps: 5004000
@@ -108,7 +109,7 @@ HalfCheetahFwdBack-v0:
   posterior_steps: 1000
   tasks_per_iteration: 5
   gradient_steps: 2000
-  meta_batch_size: 4
+  meta_batch_size: 2
   context_batch_size: 256
   use_next_obs_in_context: false
   callback:
@@ -136,7 +137,8 @@ Walker2dVel-v0:
         eval_freq: 50000
         n_episodes: 3
 
-# PEARL ant-dir.json (its forward / backward ant): 2 / 2 tasks, meta-batch 4, 4000 gradient steps, embedding 256
+# PEARL ant-dir.json (its forward / backward ant): 2 / 2 tasks, 4000 gradient steps, embedding 256; meta-batch 2
+# (PEARL's 4 draws the 2 tasks with replacement; VIBMetaSAC's meta-batch holds distinct tasks)
 AntFwdBack-v0:
   <<: *table2
   n_timesteps: 2504000
@@ -147,7 +149,7 @@ AntFwdBack-v0:
   posterior_steps: 600
   tasks_per_iteration: 5
   gradient_steps: 4000
-  meta_batch_size: 4
+  meta_batch_size: 2
   context_batch_size: 256
   use_next_obs_in_context: false
   callback:
