@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import mmap
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -10,8 +11,30 @@ import torch as th
 FIELDS = ("observations", "actions", "rewards", "next_observations", "dones")
 
 
+def lazy_zeros(shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+    """Zeros whose memory the OS maps only when written, page by page (4 KiB): an anonymous mmap, with
+    ``MADV_NOHUGEPAGE`` where the OS has it. ``np.zeros`` is lazy too, but numpy asks for transparent huge pages on
+    arrays of 4 MiB or more, so the first write into each task's region would map 2 MiB: measured 21x the stored
+    bytes for 100 tasks x 2000 transitions of HalfCheetah (benchmarks/results/throughput.md)."""
+    dtype = np.dtype(dtype)
+    nbytes = int(np.prod(shape)) * dtype.itemsize
+    if nbytes == 0:
+        return np.zeros(shape, dtype)
+    try:
+        memory = mmap.mmap(-1, nbytes)
+    except (OSError, ValueError, OverflowError):  # pragma: no cover - no anonymous mmap on this platform
+        return np.zeros(shape, dtype)
+    if hasattr(memory, "madvise") and hasattr(mmap, "MADV_NOHUGEPAGE"):
+        try:
+            memory.madvise(mmap.MADV_NOHUGEPAGE)
+        except OSError:  # pragma: no cover - a kernel without transparent huge pages
+            pass
+    return np.frombuffer(memory, dtype=dtype).reshape(shape)
+
+
 class MetaBatch(NamedTuple):
-    """Transitions of a meta-batch, each of shape ``(n_tasks, batch_size, ...)``."""
+    """Transitions of a meta-batch, each of shape ``(n_tasks, batch_size, ...)``: views into one tensor of the
+    gathered rows (``reshape`` them freely; ``view`` needs ``contiguous()`` first)."""
 
     observations: th.Tensor
     actions: th.Tensor
@@ -30,9 +53,11 @@ class MultiTaskReplayBuffer:
     ``dones`` is 1 only for a true termination: a ``TimeLimit`` truncation is stored as ``done = 0`` so that its
     value is bootstrapped, and the terminal observation is stored as ``next_observation`` either way.
 
-    Memory is allocated at the first ``add`` (so a model loaded for evaluation never allocates it) with
-    ``np.zeros``, whose pages the OS maps only when written: resident memory follows what is stored.
-    Sampling is one vectorised gather for the whole meta-batch.
+    Storage is one float32 array of shape ``(n_tasks, buffer_size, row)``, a row holding ``(s, a, r, s', done)``;
+    ``_arrays`` holds per-field views of it. It is allocated at the first ``add`` (so a model loaded for evaluation
+    never allocates it) with :func:`lazy_zeros`, whose 4 KiB pages the OS maps only when written: resident memory
+    follows what is stored (within one page per task). Sampling is one vectorised gather of whole rows for the
+    whole meta-batch, and one tensor copy (one host-to-device transfer on a GPU).
 
     :param n_tasks: number of tasks (train tasks) stored
     :param buffer_size: RL capacity per task (oldest transitions are overwritten first)
@@ -69,22 +94,31 @@ class MultiTaskReplayBuffer:
         self.sizes = np.zeros(self.n_tasks, dtype=np.int64)
         self.context_pos = np.zeros(self.n_tasks, dtype=np.int64)
         self.context_sizes = np.zeros(self.n_tasks, dtype=np.int64)
+        self._storage: np.ndarray | None = None
         self._arrays: dict[str, np.ndarray] | None = None
         self._context_index: np.ndarray | None = None
 
     # -- storage -------------------------------------------------------------------------------------------------
     @property
     def allocated(self) -> bool:
-        return self._arrays is not None
+        return self._storage is not None
 
-    def _field_shapes(self) -> dict[str, tuple[int, ...]]:
-        obs, act = (self.obs_dim,), (self.action_dim,)
-        return {"observations": obs, "actions": act, "rewards": (), "next_observations": obs, "dones": ()}
+    def _columns(self) -> dict[str, slice | int]:
+        """Where each field lies in a stored row; an int (rewards, dones) is a scalar column."""
+        o, a = self.obs_dim, self.action_dim
+        return {
+            "observations": slice(0, o),
+            "actions": slice(o, o + a),
+            "rewards": o + a,
+            "next_observations": slice(o + a + 1, 2 * o + a + 1),
+            "dones": 2 * o + a + 1,
+        }
 
     def _allocate(self) -> None:
-        shapes = self._field_shapes()
-        self._arrays = {k: np.zeros((self.n_tasks, self.buffer_size, *shapes[k]), dtype=np.float32) for k in FIELDS}
-        self._context_index = np.zeros((self.n_tasks, self.context_size), dtype=np.int64)
+        width = 2 * self.obs_dim + self.action_dim + 2
+        self._storage = lazy_zeros((self.n_tasks, self.buffer_size, width), np.float32)
+        self._arrays = {key: self._storage[..., column] for key, column in self._columns().items()}
+        self._context_index = lazy_zeros((self.n_tasks, self.context_size), np.int64)
 
     def nbytes(self) -> int:
         """Bytes of the stored transitions, as raw float32 (what a perfect buffer would hold)."""
@@ -103,23 +137,17 @@ class MultiTaskReplayBuffer:
     ) -> None:
         """Store one transition per row, row ``i`` into task ``task_ids[i]``; ``to_context`` also exposes it to
         the encoder (a bool, or one per row). Several rows may share a task."""
-        if self._arrays is None:
+        if self._storage is None:
             self._allocate()
-        assert self._arrays is not None and self._context_index is not None
+        assert self._storage is not None and self._context_index is not None
         task_ids = np.asarray(task_ids, dtype=np.int64).reshape(-1)
+        n, o, a = len(task_ids), self.obs_dim, self.action_dim
         rank = _rank_within_task(task_ids)
         slots = (self.pos[task_ids] + rank) % self.buffer_size
-        values = {
-            "observations": obs,
-            "actions": actions,
-            "rewards": rewards,
-            "next_observations": next_obs,
-            "dones": dones,
-        }
-        for key in FIELDS:
-            self._arrays[key][task_ids, slots] = np.asarray(values[key], dtype=np.float32).reshape(
-                self._arrays[key][task_ids, slots].shape
-            )
+        parts = ((obs, o), (actions, a), (rewards, 1), (next_obs, o), (dones, 1))
+        self._storage[task_ids, slots] = np.concatenate(
+            [np.asarray(value, dtype=np.float32).reshape(n, width) for value, width in parts], axis=1
+        )
         counts = np.bincount(task_ids, minlength=self.n_tasks)
         self.pos = (self.pos + counts) % self.buffer_size
         self.sizes = np.minimum(self.sizes + counts, self.buffer_size)
@@ -149,9 +177,10 @@ class MultiTaskReplayBuffer:
             )
 
     def _gather(self, task_ids: np.ndarray, slots: np.ndarray) -> MetaBatch:
-        assert self._arrays is not None
-        rows = task_ids[:, None]
-        return MetaBatch(*(th.as_tensor(self._arrays[key][rows, slots], device=self.device) for key in FIELDS))
+        assert self._storage is not None
+        rows = th.as_tensor(self._storage[task_ids[:, None], slots], device=self.device)  # one gather, one copy
+        columns = self._columns()
+        return MetaBatch(*(rows[..., columns[key]] for key in FIELDS))
 
     def sample(self, task_ids: np.ndarray, batch_size: int) -> MetaBatch:
         """``batch_size`` transitions of each task's RL storage, uniformly, in one gather."""
@@ -173,6 +202,7 @@ class MultiTaskReplayBuffer:
     # -- pickling: only what is stored -----------------------------------------------------------------------------
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
+        state.pop("_storage")
         arrays, index = state.pop("_arrays"), state.pop("_context_index")
         state["device"] = str(self.device)
         if arrays is not None:
@@ -187,7 +217,7 @@ class MultiTaskReplayBuffer:
         stored, stored_context = state.pop("_stored", None), state.pop("_stored_context", None)
         self.__dict__.update(state)
         self.device = th.device(state["device"])
-        self._arrays, self._context_index = None, None
+        self._storage, self._arrays, self._context_index = None, None, None
         if stored is not None:
             self._allocate()
             assert self._arrays is not None and self._context_index is not None
