@@ -129,6 +129,16 @@ def _trainable_state(model: VIBMetaSAC) -> dict[tuple, th.Tensor]:
     return state
 
 
+def _copy_all(targets: list[th.Tensor], sources: list[th.Tensor]) -> None:
+    """``targets[i].copy_(sources[i])`` for all i, in one fused call where torch has it."""
+    foreach_copy = getattr(th, "_foreach_copy_", None)
+    if foreach_copy is not None:
+        foreach_copy(targets, sources)
+    else:
+        for target, source in zip(targets, sources, strict=True):
+            target.copy_(source)
+
+
 class RestorePoint:
     """A copy of the trainable state, in one flat buffer per (dtype, device) so that taking it is a few copies
     and checking it is finite one reduction; the buffers are reused while the state keeps its layout."""
@@ -146,7 +156,7 @@ class RestorePoint:
         if layout != self.layout:
             self._allocate(layout)
         with th.no_grad():
-            th._foreach_copy_(self.views, [v.detach() for v in state.values()])
+            _copy_all(self.views, [v.detach() for v in state.values()])
         self.n_updates = model._n_updates
         self.empty_state = [
             (i, j)
@@ -187,7 +197,7 @@ class RestorePoint:
         if list(state) != keys:
             raise RuntimeError("The model's trainable state changed layout since its restore point was taken.")
         with th.no_grad():
-            th._foreach_copy_([v.detach() for v in state.values()], self.views)
+            _copy_all([v.detach() for v in state.values()], self.views)
         model._n_updates = self.n_updates
 
     def swap(self, other: RestorePoint) -> None:
