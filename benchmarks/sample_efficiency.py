@@ -187,7 +187,7 @@ def log_schedule(budget: int, first: int, n: int = 14) -> list[int]:
 
 def sac_model(env: gym.Env, cfg: dict[str, Any], seed: int) -> SAC:
     meta = cfg["meta_kwargs"]
-    arch = meta["policy_kwargs"]["net_arch"]
+    arch = meta.get("policy_kwargs", {}).get("net_arch", [300, 300, 300])
     return SAC(
         "MlpPolicy",
         env,
@@ -195,6 +195,7 @@ def sac_model(env: gym.Env, cfg: dict[str, Any], seed: int) -> SAC:
         gamma=meta.get("gamma", 0.99),
         policy_kwargs=dict(net_arch=list(arch)),
         seed=seed,
+        device=cfg["device"],
         verbose=0,
     )
 
@@ -202,7 +203,7 @@ def sac_model(env: gym.Env, cfg: dict[str, Any], seed: int) -> SAC:
 # -- phases ----------------------------------------------------------------------------------------------------
 def meta_train_and_test(env_id: str, cfg: dict[str, Any], seed: int, deadline: float, out: Path) -> dict[str, Any]:
     env = make_vec_env(env_id, n_envs=cfg["n_envs"], seed=seed)
-    model = VIBMetaSAC("MlpPolicy", env, seed=seed, device="cpu", **copy.deepcopy(cfg["meta_kwargs"]))
+    model = VIBMetaSAC("MlpPolicy", env, seed=seed, device=cfg["device"], **copy.deepcopy(cfg["meta_kwargs"]))
     start = time.time()
     model.learn(cfg["meta_steps"], callback=Deadline(deadline))
     wall = time.time() - start
@@ -216,16 +217,25 @@ def meta_train_and_test(env_id: str, cfg: dict[str, Any], seed: int, deadline: f
             "stopped_early": model.num_timesteps < cfg["meta_steps"],
         },
     }
-    k = cfg["episodes"]
-    variants = {
-        "episode": dict(),
-        "step": dict(infer_every_step=True),
-        "no_inference": dict(infer=False),
-        "no_inference_mean": dict(infer=False, sample_latent=False),
-    }
-    for name, kwargs in variants.items():
-        entry[name] = evaluate_adaptation(model, env, n_episodes=k, seed=1000 + seed, **kwargs).to_dict()
+    entry.update(meta_test(model, env, cfg["episodes"], seed))
     return entry
+
+
+VARIANTS = {
+    "episode": dict(),
+    "first": dict(sample_latent="first"),
+    "step": dict(infer_every_step=True),
+    "no_inference": dict(infer=False),
+    "no_inference_mean": dict(infer=False, sample_latent=False),
+}
+
+
+def meta_test(model: VIBMetaSAC, env: Any, episodes: int, seed: int) -> dict[str, Any]:
+    """Every protocol variant on every held-out task (seeded, so reruns give the same numbers)."""
+    return {
+        name: evaluate_adaptation(model, env, n_episodes=episodes, seed=1000 + seed, **kwargs).to_dict()
+        for name, kwargs in VARIANTS.items()
+    }
 
 
 def sac_from_scratch(env_id: str, cfg: dict[str, Any], task_id: int, task: dict, seed: int, deadline: float):
@@ -298,7 +308,7 @@ def point_references(tasks: list[dict], n_train: int, max_step: float = 0.1, hor
     }
 
 
-def machine() -> str:
+def machine(device: str = "cpu") -> str:
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as f:
@@ -307,7 +317,8 @@ def machine() -> str:
         pass
     return (
         f"{platform.system()} {platform.release()}, {cpu}, nproc {os.cpu_count()}, Python "
-        f"{platform.python_version()}, torch {th.__version__} (1 thread), CPU only"
+        f"{platform.python_version()}, torch {th.__version__} (1 thread), "
+        + (th.cuda.get_device_name() if device.startswith("cuda") and th.cuda.is_available() else "CPU only")
     )
 
 
@@ -323,6 +334,12 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, help="meta-test episodes per task (the first on the prior)")
     parser.add_argument("--time-budget", type=float, default=None, help="seconds for the whole run")
     parser.add_argument("--reuse-baselines", type=Path, help="take SAC and oracle runs from this result JSON")
+    parser.add_argument("--preset", action="store_true", help="VIBMetaSAC with the env's PEARL preset and budget")
+    parser.add_argument("--device", default="cpu", help="torch device of VIBMetaSAC and SAC (cpu, cuda)")
+    parser.add_argument(
+        "--reevaluate", type=Path, help="rerun only the meta-test of the models saved by the run of this JSON"
+    )
+    parser.add_argument("--only", choices=("vib", "baselines"), help="run only VIBMetaSAC or only the baselines")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--models", type=Path, default=Path("/tmp/sample_efficiency_models"))
     parser.add_argument("--tag", default="", help="suffix of the result file names")
@@ -333,7 +350,11 @@ def main() -> None:
     for key in ("meta_steps", "sac_steps", "sac_tasks", "oracle_steps", "episodes"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
+    if args.preset:
+        cfg["meta_kwargs"] = get_preset(args.env)
+        cfg["meta_steps"] = cfg["meta_kwargs"].pop("n_timesteps") if args.meta_steps is None else args.meta_steps
     cfg["meta_kwargs"].update(args.meta_kwargs)
+    cfg["device"] = args.device
     start = time.time()
     end = start + args.time_budget if args.time_budget else float("inf")
     stem = args.out / f"sample_efficiency_{args.env.split('-')[0]}{args.tag}"
@@ -345,7 +366,7 @@ def main() -> None:
     state: dict[str, Any] = {
         "env": args.env,
         "command": "python " + " ".join(sys.argv),
-        "machine": machine(),
+        "machine": machine(args.device),
         "date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
         "seeds": args.seeds,
         "config": {k: v for k, v in cfg.items() if k != "meta_kwargs"},
@@ -367,10 +388,23 @@ def main() -> None:
         stem.with_suffix(".json").write_text(json.dumps(state, indent=1, default=float))
         report.write(state, stem)
 
+    if args.reevaluate:
+        state = json.loads(args.reevaluate.read_text())
+        for seed, entry in state["vib"].items():
+            print(f"[{time.time() - start:.0f}s] meta-test of seed {seed}", flush=True)
+            model = VIBMetaSAC.load(args.models / f"vibmeta_{args.env}_seed{seed}.zip", env=None, device=args.device)
+            env = make_vec_env(args.env, n_envs=cfg["n_envs"], seed=int(seed))
+            entry.update(meta_test(model, env, state["config"]["episodes"], int(seed)))
+        state["reevaluated"] = "python " + " ".join(sys.argv)
+        stem = args.reevaluate.with_suffix("")
+        stem.with_suffix(".json").write_text(json.dumps(state, indent=1, default=float))
+        report.write(state, stem)
+        return
+
     # fractions of the remaining time: meta-training gets what is left after a share for the baselines
     n_seeds = len(args.seeds)
-    baseline_share = 0.0 if args.reuse_baselines else 0.4
-    for i, seed in enumerate(args.seeds):
+    baseline_share = 0.0 if args.reuse_baselines or args.only == "vib" else 0.4
+    for i, seed in enumerate(args.seeds if args.only != "baselines" else []):
         left = end - time.time()
         deadline = time.time() + left * (1 - baseline_share) / (n_seeds - i) if np.isfinite(left) else end
         print(f"[{time.time() - start:.0f}s] meta-training seed {seed}", flush=True)
@@ -382,7 +416,7 @@ def main() -> None:
         state["reused_baselines_from"] = str(args.reuse_baselines)
         if not args.env.startswith("PointGoal"):
             state["references"] = old["references"]
-    else:
+    elif args.only != "vib":
         test_ids = np.arange(n_train, len(tasks))
         picks = test_ids[np.linspace(0, len(test_ids) - 1, cfg["sac_tasks"]).round().astype(int)]
         n_runs = len(picks) + 1

@@ -5,8 +5,8 @@ python benchmarks/sample_efficiency_report.py benchmarks/results/sample_efficien
 
 from __future__ import annotations
 
+import copy
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +15,11 @@ import numpy as np
 from sb3_vib.evaluation import AdaptationResult, ci95
 from sb3_vib.plotting import plot_adaptation_summary, plot_learning_curves
 
-PROTOCOLS = {"episode": "posterior after every episode (PEARL)", "step": "posterior after every step"}
+PROTOCOLS = {
+    "episode": "z ~ posterior, re-inferred after every episode (PEARL)",
+    "first": "z ~ prior in episode 1, then the posterior mean after every episode",
+    "step": "z ~ posterior, re-inferred after every step",
+}
 
 
 def _score(state: dict[str, Any], value: float) -> float:
@@ -226,37 +230,39 @@ def markdown(state: dict[str, Any]) -> str:
 
 
 def targets(state: dict[str, Any]) -> list[str]:
+    """Each target, per protocol: met or not, with the numbers."""
     lines = []
-    episode = _results(state, "episode")
-    if not episode:
-        return ["(no meta-test yet)"]
-    mean, _ = _pooled(episode)
-    k_max = min(2, len(mean) - 1)
-    best_k = max(range(1, k_max + 1), key=lambda k: mean[k])
-    rows = efficiency_rows(state, "episode", best_k)
-    ratio = float(np.median([r["ratio"] for r in rows])) if rows else float("nan")
-    if state["env"].startswith("PointGoal"):
-        score = _score(state, mean[best_k])
-        lines.append(
-            f"- Score >= 0.8 after at most 2 episodes of context: {_fmt(score)} after {best_k} "
-            f"-> {'met' if score >= 0.8 else 'NOT met'}"
-        )
-    else:
-        no_inf = _results(state, "no_inference")
-        value = float(np.mean([r.returns.mean() for r in no_inf.values()])) if no_inf else float("nan")
-        _, ci = _pooled(episode)
-        above = mean[-1] - ci[-1] > value
-        lines.append(
-            f"- Adapted return clearly above no inference: {_fmt(mean[-1])} ±{_fmt(ci[-1])} vs "
-            f"{_fmt(value)} -> {'met' if above else 'NOT met'}"
-        )
-    bound = any(not r["matched"] for r in rows)
-    lines.append(
-        f"- Ratio >= 200x (median over seeds and tasks, k = {best_k}): "
-        f"{'>= ' if bound else ''}{_fmt(ratio, 0)}x -> "
-        + ("met" if ratio >= 200 else ("NOT met" if rows else "not measured yet"))
-    )
-    return lines
+    no_inf = _results(state, "no_inference")
+    no_inf_value = float(np.mean([r.returns.mean() for r in no_inf.values()])) if no_inf else float("nan")
+    for protocol, label in PROTOCOLS.items():
+        results = _results(state, protocol)
+        if not results:
+            continue
+        mean, ci = _pooled(results)
+        k_max = min(2, len(mean) - 1)
+        best_k = max(range(1, k_max + 1), key=lambda k: mean[k])
+        if state["env"].startswith("PointGoal"):
+            score = _score(state, mean[best_k])
+            verdict = "met" if score >= 0.8 else "NOT met"
+            lines.append(f"- {label}: score after {best_k} episode(s) of context {_fmt(score)} (>= 0.8: {verdict})")
+        else:
+            above = mean[-1] - ci[-1] > no_inf_value
+            lines.append(
+                f"- {label}: adapted return {_fmt(mean[-1])} ±{_fmt(ci[-1])} vs no inference {_fmt(no_inf_value)} "
+                f"(clearly above: {'met' if above else 'NOT met'})"
+            )
+        rows = efficiency_rows(state, protocol, best_k)
+        if rows:
+            ratio = float(np.median([r["ratio"] for r in rows]))
+            bound = sum(not r["matched"] for r in rows)
+            lines[-1] += (
+                f"; median ratio at k = {best_k}: {_fmt(ratio, 0)}x"
+                + (f" ({bound} of {len(rows)} lower bounds)" if bound else "")
+                + f" (>= 200x: {'met' if ratio >= 200 else ('NOT met' if not bound else 'NOT shown')})"
+            )
+        else:
+            lines[-1] += "; ratio: SAC baselines not run yet"
+    return lines or ["(no meta-test yet)"]
 
 
 def write(state: dict[str, Any], stem: Path) -> None:
@@ -300,6 +306,36 @@ def write(state: dict[str, Any], stem: Path) -> None:
         )
 
 
+def merge(paths: list[Path], baselines: Path | None) -> dict[str, Any]:
+    """One state from runs of single seeds (run side by side) and, optionally, a baselines-only run."""
+    states = [json.loads(p.read_text()) for p in paths]
+    state = copy.deepcopy(states[0])
+    for other in states[1:]:
+        state["vib"].update(other["vib"])
+    state["seeds"] = sorted(int(s) for s in state["vib"])
+    state["command"] = "` and `".join(s["command"] for s in states)
+    state["status"] = "complete" if all(s["status"] == "complete" for s in states) else "partial"
+    if baselines is not None:
+        base = json.loads(baselines.read_text())
+        state["sac"], state["oracle"] = base["sac"], base["oracle"]
+        state["references"] = state.get("references") or base["references"]
+        state["command"] += f"` and `{base['command']}"
+        state["config"].update({k: v for k, v in base["config"].items() if k.startswith(("sac", "oracle", "eval"))})
+    return state
+
+
 if __name__ == "__main__":
-    path = Path(sys.argv[1])
-    write(json.loads(path.read_text()), path.with_suffix(""))
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("json", type=Path, nargs="+", help="result JSON(s) of sample_efficiency.py")
+    parser.add_argument("--baselines", type=Path, help="a --only baselines result to merge in")
+    parser.add_argument("--out", type=Path, help="stem of the merged result (default: the first JSON's)")
+    parser.add_argument("--notes", type=Path, help="a markdown file appended as the Notes section")
+    args = parser.parse_args()
+    merged = merge(args.json, args.baselines)
+    if args.notes is not None:
+        merged["notes"] = args.notes.read_text()
+    out = args.out or args.json[0].with_suffix("")
+    out.with_suffix(".json").write_text(json.dumps(merged, indent=1, default=float))
+    write(merged, out)

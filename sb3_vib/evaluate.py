@@ -37,7 +37,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-envs", type=int, default=1, help="sub-envs: tasks evaluated side by side (1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the env resets and latent samples (0)")
     parser.add_argument("--infer-every-step", action="store_true", help="re-infer z after every step too")
-    parser.add_argument("--mean-latent", action="store_true", help="act on the posterior mean, not a sample")
+    parser.add_argument(
+        "--latent",
+        choices=("sample", "mean", "first"),
+        default="sample",
+        help="z per episode: a posterior sample (PEARL, default), the posterior mean, or a prior sample in the "
+        "first episode and the posterior mean after it",
+    )
     parser.add_argument("--stochastic", action="store_true", help="sample actions (default: deterministic)")
     parser.add_argument("--no-inference", action="store_true", help="hold z at the prior (a baseline)")
     parser.add_argument("--device", default="cpu", help="torch device (cpu)")
@@ -60,7 +66,7 @@ def run(args: argparse.Namespace) -> AdaptationResult:
         n_tasks=args.n_tasks,
         tasks=args.tasks,
         seed=args.seed,
-        sample_latent=not args.mean_latent,
+        sample_latent={"sample": True, "mean": False, "first": "first"}[args.latent],
         infer_every_step=args.infer_every_step,
         infer=not args.no_inference,
         progress_bar=not args.no_progress,

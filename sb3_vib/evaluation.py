@@ -50,7 +50,7 @@ class AdaptationResult:
     tasks: list[dict[str, Any]] = field(default_factory=list)
     seed: int | None = None
     deterministic: bool = True
-    sample_latent: bool = True
+    sample_latent: bool | str = True
     infer_every_step: bool = False
     infer: bool = True
 
@@ -206,7 +206,7 @@ def evaluate_adaptation(
     task_ids: Sequence[int] | None = None,
     tasks: str = "test",
     seed: int | None = None,
-    sample_latent: bool = True,
+    sample_latent: bool | str = True,
     infer_every_step: bool = False,
     infer: bool = True,
     progress_bar: bool = False,
@@ -229,7 +229,9 @@ def evaluate_adaptation(
     :param seed: seed of the env resets and of the latent samples (None: unseeded). The latent noise comes from
         a private ``torch.Generator``, so the global torch RNG is left alone
     :param sample_latent: act on a sample z ~ q(z|c) drawn once per episode, as PEARL does (posterior
-        sampling: the first episode explores with a z from the prior); False acts on the mean, z = 0 first
+        sampling: the first episode explores with a z from the prior); False acts on the mean, z = 0 first;
+        "first" samples z in the first episode only (explore with a prior sample) and acts on the posterior
+        mean after it
     :param infer_every_step: also re-infer the posterior after every step, from all the task's transitions so
         far (the current episode's included). The episode's noise ``eps ~ N(0, I)`` is kept within the episode,
         ``z = mean + std * eps``, so z moves only as the posterior does
@@ -239,6 +241,8 @@ def evaluate_adaptation(
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}.")
+    if sample_latent not in (True, False, "first"):
+        raise ValueError(f"sample_latent must be True, False or 'first', got {sample_latent!r}.")
     wrapper = make_task_env(model, env)
     if task_ids is None:
         if tasks not in ("test", "train"):
@@ -299,7 +303,7 @@ def evaluate_adaptation(
 @dataclass
 class _Options:
     deterministic: bool
-    sample_latent: bool
+    sample_latent: bool | str
     infer_every_step: bool
     infer: bool
 
@@ -346,7 +350,7 @@ def _adapt_on_tasks(
 
     for episode in range(n_episodes):
         noise = th.zeros((n_envs, policy.latent_dim), device=model.device)
-        if options.sample_latent:
+        if options.sample_latent is True or (options.sample_latent == "first" and episode == 0):
             noise = th.randn(noise.shape, generator=generator, device=model.device)
         set_latent(noise)
         obs = env.reset()

@@ -91,7 +91,7 @@ def test_parameters_unchanged_and_checked(model):
         model.policy.load_state_dict(saved)
 
 
-def hand_written(model, seed: int, n_episodes: int) -> np.ndarray:
+def hand_written(model, seed: int, n_episodes: int, sample_after_first: bool = True) -> np.ndarray:
     """Algorithm 2 written out: per test task, prior first, then adapt() to all its transitions so far."""
     env = gym.make("PointGoal-v0")
     generator = th.Generator().manual_seed(seed)
@@ -101,8 +101,10 @@ def hand_written(model, seed: int, n_episodes: int) -> np.ndarray:
         env.unwrapped.set_task(task)
         context: list[np.ndarray] = []
         row = []
-        for _ in range(n_episodes):
-            noise = th.randn((1, model.latent_dim), generator=generator)
+        for episode in range(n_episodes):
+            noise = th.zeros((1, model.latent_dim))
+            if sample_after_first or episode == 0:
+                noise = th.randn((1, model.latent_dim), generator=generator)
             if context:
                 policy.adapt(np.stack(context))
             else:
@@ -135,6 +137,14 @@ def test_returns_equal_a_hand_written_loop(model, n_envs):
         assert result.returns.shape == expected.shape
     again = evaluate_adaptation(model, env, n_episodes=3, seed=3)
     np.testing.assert_array_equal(again.returns, result.returns)  # seeded: reproducible
+
+
+def test_prior_sample_first_then_posterior_mean(model):
+    expected = hand_written(model, seed=4, n_episodes=3, sample_after_first=False)
+    result = evaluate_adaptation(model, "PointGoal-v0", n_episodes=3, seed=4, sample_latent="first")
+    np.testing.assert_allclose(result.returns, expected, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="sample_latent"):
+        evaluate_adaptation(model, n_episodes=1, sample_latent="last")
 
 
 def test_result_fields():
