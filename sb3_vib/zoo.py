@@ -91,6 +91,7 @@ def _patch_exp_manager(module: ModuleType) -> None:
     module.EvalCallback = ZooEvalCallback
     module.TrialEvalCallback = _trial_eval_callback_class(module.TrialEvalCallback)
     manager = module.ExperimentManager
+    manager.read_hyperparameters = _wrap_read_hyperparameters(manager.read_hyperparameters)
     manager.create_callbacks = _wrap_create_callbacks(manager.create_callbacks)
     manager.objective = _wrap_objective(manager.objective)
 
@@ -393,6 +394,20 @@ def meta_eval_kwargs(spec: Any) -> dict[str, Any]:
         if _is_meta_eval_entry(entry):
             return dict(next(iter(entry.values())) or {}) if isinstance(entry, dict) else {}
     return {}
+
+
+def _wrap_read_hyperparameters(original: Callable) -> Callable:
+    @functools.wraps(original)
+    def read_hyperparameters(self: Any) -> Any:
+        missing = self.config.endswith((".yml", ".yaml")) and not os.path.exists(self.config)
+        if missing and is_vibmeta(self.algo):
+            raise FileNotFoundError(
+                f"No hyperparameter file {self.config}: rl_zoo3 ships none for --algo {ALGO}; pass "
+                "-conf zoo_configs/vibmeta.yml (sb3-vib's, one entry per task family) or a yml of your own."
+            )
+        return original(self)
+
+    return read_hyperparameters
 
 
 def _wrap_create_callbacks(original: Callable) -> Callable:
