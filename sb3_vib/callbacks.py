@@ -83,8 +83,10 @@ class MetaEvalCallback(EventCallback):
     :param best_model_save_path: folder for ``best_model.zip`` (None: not saved)
     :param log_path: folder for ``evaluations.npz`` (None: not written)
     :param deterministic: deterministic actions
-    :param sample_latent: act on a z sampled once per episode from the posterior (PEARL's posterior sampling;
-        the first episode draws z from the prior), else on the posterior mean
+    :param sample_latent: True: act on a z sampled once per episode from the posterior (PEARL's posterior
+        sampling; the first episode draws z from the prior); False: on the posterior mean; "first": a prior
+        sample in the first episode, then the posterior mean (see :func:`~sb3_vib.evaluation.evaluate_adaptation`)
+    :param seed: seed of the eval env resets and latent samples, the same at every evaluation (None: unseeded)
     :param n_eval_envs: sub-envs of the rebuilt eval env (test tasks run in parallel); ignored with ``eval_env``
     :param callback_on_new_best: callback run after a new best model is saved
     :param verbose: 1 prints each evaluation, 0 is silent
@@ -99,7 +101,8 @@ class MetaEvalCallback(EventCallback):
         best_model_save_path: str | None = None,
         log_path: str | None = None,
         deterministic: bool = True,
-        sample_latent: bool = True,
+        sample_latent: bool | str = True,
+        seed: int | None = None,
         n_eval_envs: int = 1,
         callback_on_new_best: BaseCallback | None = None,
         verbose: int = 1,
@@ -119,6 +122,7 @@ class MetaEvalCallback(EventCallback):
         self.log_path = log_path
         self.deterministic = deterministic
         self.sample_latent = sample_latent
+        self.seed = seed
         self.n_eval_envs = int(n_eval_envs)
         self.task_env: MultiTaskVecEnv | None = None
         self.best_mean_reward = -np.inf
@@ -181,6 +185,7 @@ class MetaEvalCallback(EventCallback):
                 deterministic=self.deterministic,
                 n_tasks=self.n_eval_tasks,
                 tasks="test",
+                seed=self.seed,
                 sample_latent=self.sample_latent,
             )
         self.last_result = result

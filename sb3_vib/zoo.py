@@ -135,7 +135,7 @@ class HeldOutTaskVecEnv(VecEnvWrapper):
         self.verbose = verbose
         self.model: VIBMetaSAC | None = None
         self.adapt = False
-        self.sample_latent = True
+        self.sample_latent: bool | str = True
         self.task_env: MultiTaskVecEnv | None = None
         self.results: list[tuple[int, list[float]]] = []  # (test task id, its episode returns) per visit
         self._slot = np.arange(self.num_envs)
@@ -147,8 +147,10 @@ class HeldOutTaskVecEnv(VecEnvWrapper):
         self._actions: np.ndarray | None = None
         self._announce = False
 
-    def attach(self, model: VIBMetaSAC, adapt: bool = True, sample_latent: bool = True) -> HeldOutTaskVecEnv:
-        """Use ``model``'s task split; with ``adapt``, condition its policy on each sub-env's task context."""
+    def attach(self, model: VIBMetaSAC, adapt: bool = True, sample_latent: bool | str = True) -> HeldOutTaskVecEnv:
+        """Use ``model``'s task split; with ``adapt``, condition its policy on each sub-env's task context, on a
+        z sampled once per episode (``sample_latent=True``, PEARL), the posterior mean (False), or a prior sample
+        first and the posterior mean after ("first")."""
         task_env = find_multitask_wrapper(self.venv)
         if task_env is None:
             task_env = MultiTaskVecEnv(self.venv, model.n_train_tasks, model.n_test_tasks, model.task_seed)
@@ -240,7 +242,8 @@ class HeldOutTaskVecEnv(VecEnvWrapper):
         if not self.adapt or self.model is None:
             return
         context = self._context(env_idx)
-        self.model.policy.adapt([context], env_indices=[env_idx], sample=self.sample_latent)
+        sample = self.sample_latent is True or (self.sample_latent == "first" and len(context) == 0)
+        self.model.policy.adapt([context], env_indices=[env_idx], sample=sample)
 
     def _context(self, env_idx: int) -> np.ndarray:
         assert self.task_env is not None
@@ -325,7 +328,7 @@ def _trial_eval_callback_class(base: type) -> type:
             if not isinstance(self.model, VIBMetaSAC):
                 super()._init_callback()
                 return
-            keys = ("n_eval_tasks", "n_episodes", "deterministic", "sample_latent")
+            keys = ("n_eval_tasks", "n_episodes", "deterministic", "sample_latent", "seed")
             settings = {k: self.meta_eval_kwargs[k] for k in keys if k in self.meta_eval_kwargs}
             log_dir = os.path.dirname(self.log_path) if self.log_path is not None else None
             self.meta_eval = MetaEvalCallback(
