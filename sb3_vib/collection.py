@@ -55,8 +55,9 @@ class MetaCollectionMixin:
         start_steps, start_episodes = self.num_timesteps, self._episode_num
         train_ids = self.task_env.train_task_ids
         plan: list[Phase] = []
-        if not self._initial_collection_done:
-            plan += [Phase(chunk, self.initial_steps_per_task, False, True, False) for chunk in self._chunks(train_ids)]
+        if not self._initial_collection_done:  # train tasks short of their initial steps (all, at first)
+            pending = train_ids[self.replay_buffer.sizes[train_ids] < self.initial_steps_per_task]
+            plan += [Phase(chunk, self.initial_steps_per_task, False, True, False) for chunk in self._chunks(pending)]
         replace = self.tasks_per_iteration > len(train_ids)
         for chunk in self._chunks(np.random.choice(train_ids, self.tasks_per_iteration, replace=replace)):
             plan += [
@@ -70,7 +71,8 @@ class MetaCollectionMixin:
             continue_training = self._collect_on_tasks(phase, callback)
             if not continue_training or self.num_timesteps >= self._total_timesteps:
                 break
-        self._initial_collection_done = True
+        # A budget that ends inside the initial collection leaves the rest of it to the next learn() call
+        self._initial_collection_done = bool((self.replay_buffer.sizes[train_ids] >= self.initial_steps_per_task).all())
         self.iteration += 1
         callback.on_rollout_end()
         if log_interval is not None and self.iteration % log_interval == 0:

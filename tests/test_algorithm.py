@@ -172,3 +172,11 @@ def test_learning_rate_per_group_and_schedules():
     assert actor_lr < 1e-3  # the schedule follows the remaining progress (0 at the end of learn)
     assert model.policy.encoder_optimizer.param_groups[0]["lr"] == 5e-4
     assert model.critic.optimizer.param_groups[0]["lr"] == actor_lr  # None: the actor's schedule
+
+
+def test_budget_ending_inside_initial_collection_resumes_it():
+    model = tiny_model(initial_steps_per_task=40, n_train_tasks=6)
+    model.learn(100)  # 6 tasks x 40 initial steps do not fit in 100
+    assert not model._initial_collection_done and (model.replay_buffer.sizes == 0).any()
+    model.learn(400, reset_num_timesteps=False)
+    assert model._initial_collection_done and (model.replay_buffer.sizes >= 40).all()
