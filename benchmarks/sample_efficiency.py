@@ -330,6 +330,7 @@ def main() -> None:
     parser.add_argument("--meta-kwargs", type=json.loads, default={}, help="JSON overrides of VIBMetaSAC kwargs")
     parser.add_argument("--sac-steps", type=int, help="budget of each SAC-from-scratch run")
     parser.add_argument("--sac-tasks", type=int, help="held-out tasks SAC learns from scratch")
+    parser.add_argument("--sac-task-ids", type=int, nargs="+", help="these held-out task ids (default: spread)")
     parser.add_argument("--oracle-steps", type=int)
     parser.add_argument("--episodes", type=int, help="meta-test episodes per task (the first on the prior)")
     parser.add_argument("--time-budget", type=float, default=None, help="seconds for the whole run")
@@ -419,6 +420,8 @@ def main() -> None:
     elif args.only != "vib":
         test_ids = np.arange(n_train, len(tasks))
         picks = test_ids[np.linspace(0, len(test_ids) - 1, cfg["sac_tasks"]).round().astype(int)]
+        if args.sac_task_ids:
+            picks = np.array(args.sac_task_ids)
         n_runs = len(picks) + 1
         for j, task_id in enumerate(picks):
             deadline = time.time() + (end - time.time()) / (n_runs - j) if np.isfinite(end) else end

@@ -46,12 +46,15 @@ def _pooled(results: dict[str, AdaptationResult]) -> tuple[np.ndarray, np.ndarra
     return only.curve, only.curve_ci95
 
 
-def _match_steps(curve: list[list[float]], threshold: float) -> tuple[float, bool]:
-    """First evaluated step at which SAC's return reaches ``threshold``; else its last step (a lower bound)."""
+def _match_steps(curve: list[list[float]], threshold: float) -> tuple[float, bool, float]:
+    """First evaluated step at which SAC's return reaches ``threshold`` (else its last step, a lower bound), and
+    the evaluation before it (the crossing lies in between)."""
+    previous = 0.0
     for steps, ret in curve:
         if ret >= threshold:
-            return float(steps), True
-    return (float(curve[-1][0]) if curve else float("nan")), False
+            return float(steps), True, previous
+        previous = float(steps)
+    return (float(curve[-1][0]) if curve else float("nan")), False, previous
 
 
 def efficiency_rows(state: dict[str, Any], protocol: str, k: int) -> list[dict[str, Any]]:
@@ -65,7 +68,7 @@ def efficiency_rows(state: dict[str, Any], protocol: str, k: int) -> list[dict[s
                 continue
             target = float(res.returns[index[run["task_id"]], k])
             vib_steps = float(res.episode_lengths[index[run["task_id"]], :k].sum())
-            steps, matched = _match_steps(run["curve"], target)
+            steps, matched, before = _match_steps(run["curve"], target)
             rows.append(
                 dict(
                     seed=seed,
@@ -74,6 +77,7 @@ def efficiency_rows(state: dict[str, Any], protocol: str, k: int) -> list[dict[s
                     vib_steps=vib_steps,
                     sac_steps=steps,
                     matched=matched,
+                    before=before,
                     ratio=steps / vib_steps,
                 )
             )
@@ -109,6 +113,8 @@ def markdown(state: dict[str, Any]) -> str:
         f"- VIBMetaSAC kwargs: `{json.dumps(state['meta_kwargs'])}`",
         f"- Budgets: `{json.dumps(state['config'])}`",
     ]
+    for budgets in state.get("baseline_budgets", []):
+        out.append(f"- Baseline budgets (merged run): `{json.dumps(budgets)}`")
     if state.get("reused_baselines_from"):
         out.append(f"- SAC and oracle runs reused from `{state['reused_baselines_from']}`")
     if ref:
@@ -190,18 +196,26 @@ def markdown(state: dict[str, Any]) -> str:
             "the first evaluation at which it reaches VIBMetaSAC's return on the same task after k episodes of "
             "context; the ratio divides it by the k x horizon steps VIBMetaSAC spent on the task.",
             "",
-            "| seed | task | k | VIBMetaSAC return (score) | SAC steps to match | ratio |",
-            "|---:|---:|---:|---:|---:|---:|",
         ]
-        for k in range(1, episodes):
-            for r in efficiency_rows(state, "episode", k):
-                steps = f"{r['sac_steps']:.0f}" if r["matched"] else f"> {r['sac_steps']:.0f}"
-                ratio = f"{r['ratio']:.0f}x" if r["matched"] else f"> {r['ratio']:.0f}x"
-                out.append(
-                    f"| {r['seed']} | {r['task_id']} | {k} | {_fmt(r['target'])} "
-                    f"({_fmt(_score(state, r['target']))}) | {steps} | {ratio} |"
-                )
-        out += ["", "| protocol | k | ratio over (seed, task) |", "|---|---:|---|"]
+        for protocol, label in PROTOCOLS.items():
+            if not _results(state, protocol):
+                continue
+            out += [
+                f"<details><summary>per seed and task: {label}</summary>",
+                "",
+                "| seed | task | k | VIBMetaSAC return (score) | SAC steps to match (previous evaluation) | ratio |",
+                "|---:|---:|---:|---:|---:|---:|",
+            ]
+            for k in range(1, episodes):
+                for r in efficiency_rows(state, protocol, k):
+                    steps = f"{r['sac_steps']:.0f} ({r['before']:.0f})" if r["matched"] else f"> {r['sac_steps']:.0f}"
+                    ratio = f"{r['ratio']:.0f}x" if r["matched"] else f"> {r['ratio']:.0f}x"
+                    out.append(
+                        f"| {r['seed']} | {r['task_id']} | {k} | {_fmt(r['target'])} "
+                        f"({_fmt(_score(state, r['target']))}) | {steps} | {ratio} |"
+                    )
+            out += ["", "</details>", ""]
+        out += ["| protocol | k | ratio over (seed, task) |", "|---|---:|---|"]
         for protocol, label in PROTOCOLS.items():
             for k in range(1, episodes):
                 out.append(f"| {label} | {k} | {_ratio_summary(efficiency_rows(state, protocol, k))} |")
@@ -306,7 +320,7 @@ def write(state: dict[str, Any], stem: Path) -> None:
         )
 
 
-def merge(paths: list[Path], baselines: Path | None) -> dict[str, Any]:
+def merge(paths: list[Path], baselines: list[Path] | None) -> dict[str, Any]:
     """One state from runs of single seeds (run side by side) and, optionally, a baselines-only run."""
     states = [json.loads(p.read_text()) for p in paths]
     state = copy.deepcopy(states[0])
@@ -315,12 +329,14 @@ def merge(paths: list[Path], baselines: Path | None) -> dict[str, Any]:
     state["seeds"] = sorted(int(s) for s in state["vib"])
     state["command"] = "` and `".join(s["command"] for s in states)
     state["status"] = "complete" if all(s["status"] == "complete" for s in states) else "partial"
-    if baselines is not None:
-        base = json.loads(baselines.read_text())
-        state["sac"], state["oracle"] = base["sac"], base["oracle"]
+    for path in baselines or []:  # SAC runs are concatenated (sorted by task), the last oracle wins
+        base = json.loads(path.read_text())
+        state["sac"] = sorted([*state["sac"], *base["sac"]], key=lambda r: r["task_id"])
+        state["oracle"] = base["oracle"] or state["oracle"]
         state["references"] = state.get("references") or base["references"]
         state["command"] += f"` and `{base['command']}"
-        state["config"].update({k: v for k, v in base["config"].items() if k.startswith(("sac", "oracle", "eval"))})
+        budgets = {k: v for k, v in base["config"].items() if k.startswith(("sac", "oracle", "eval"))}
+        state.setdefault("baseline_budgets", []).append(budgets)
     return state
 
 
@@ -329,7 +345,7 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("json", type=Path, nargs="+", help="result JSON(s) of sample_efficiency.py")
-    parser.add_argument("--baselines", type=Path, help="a --only baselines result to merge in")
+    parser.add_argument("--baselines", type=Path, nargs="*", help="--only baselines results to merge in")
     parser.add_argument("--out", type=Path, help="stem of the merged result (default: the first JSON's)")
     parser.add_argument("--notes", type=Path, help="a markdown file appended as the Notes section")
     args = parser.parse_args()
