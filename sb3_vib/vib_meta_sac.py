@@ -373,8 +373,10 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, OffPolicyAlgorithm):
                 stats.setdefault(key, []).append(value)
         guard.end()  # reliability: check the steps since the last check
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values in stats.items():
-            self.logger.record(f"train/{key}", th.stack(values).mean().item())
+        # The steps leave their statistics on the device; one host sync here for all of them
+        means = th.stack([th.stack(values).mean() for values in stats.values()]).tolist() if stats else []
+        for key, mean in zip(stats, means, strict=True):
+            self.logger.record(f"train/{key}", mean)
 
     def _gradient_step(self, context: th.Tensor, batch: MetaBatch) -> dict[str, th.Tensor]:
         policy, n_tasks, n = self.policy, batch.observations.shape[0], batch.observations.shape[1]
