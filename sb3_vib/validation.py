@@ -129,8 +129,9 @@ def validate_hyperparameters(model: VIBMetaSAC) -> None:
         raise ValueError(f"reward_scale must be > 0, got {model.reward_scale}.")
     for name in ("learning_rate", "critic_learning_rate", "value_learning_rate", "encoder_learning_rate"):
         value = getattr(model, name)
-        if value is not None and not callable(value) and _as_float(name, value) <= 0:
-            raise ValueError(f"{name} must be > 0 (or a schedule), got {value}.")
+        if value is not None and not callable(value) and _as_float(name, value) < 0:
+            # 0 freezes the group, as SB3 allows (the rl-zoo loads models with learning_rate=0.0)
+            raise ValueError(f"{name} must be >= 0 (or a schedule), got {value}.")
     kl_lr = model.kl_weight_learning_rate
     if kl_lr is not None and _as_float("kl_weight_learning_rate", kl_lr) <= 0:
         raise ValueError(f"kl_weight_learning_rate must be > 0, got {model.kl_weight_learning_rate}.")

@@ -87,7 +87,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "HalfCheetahFwdBack-v0": _preset(
         n_train_tasks=2,
         n_test_tasks=2,
-        meta_batch_size=4,
+        meta_batch_size=2,  # PEARL's 4 draws the 2 tasks with replacement; a meta-batch here holds distinct tasks
         prior_steps=1000,
         posterior_steps=1000,
         context_batch_size=256,
@@ -106,7 +106,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "AntFwdBack-v0": _preset(
         n_train_tasks=2,
         n_test_tasks=2,
-        meta_batch_size=4,
+        meta_batch_size=2,  # PEARL's 4 draws the 2 tasks with replacement; a meta-batch here holds distinct tasks
         prior_steps=400,
         posterior_steps=600,
         gradient_steps=4000,
