@@ -2,6 +2,7 @@
 
 from sb3_vib.envs import register_envs
 from sb3_vib.evaluation import AdaptationResult, evaluate_adaptation
+from sb3_vib.persistence import IterationCheckpointCallback, latest_checkpoint, load_latest_checkpoint
 from sb3_vib.policies import VIBMetaSACPolicy
 from sb3_vib.vec_env import MultiTaskVecEnv
 from sb3_vib.vib_meta_sac import VIBMetaSAC
@@ -10,10 +11,13 @@ register_envs()
 
 __all__ = [
     "AdaptationResult",
+    "IterationCheckpointCallback",
     "MultiTaskVecEnv",
     "VIBMetaSAC",
     "VIBMetaSACPolicy",
     "evaluate_adaptation",
+    "latest_checkpoint",
+    "load_latest_checkpoint",
     "register_envs",
 ]
 __version__ = "0.1.0"
