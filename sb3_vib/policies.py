@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,6 +19,7 @@ from torch import nn
 from torch.nn import functional as F
 
 MIN_VARIANCE = 1e-7
+TANH_EPSILON = 1e-6  # SB3's SquashedDiagGaussianDistribution.epsilon
 
 ContextLike = np.ndarray | th.Tensor
 
@@ -32,6 +34,19 @@ def product_of_gaussians(means: th.Tensor, variances: th.Tensor) -> tuple[th.Ten
     variance = 1.0 / precisions.sum(dim=-2)
     mean = variance * (means * precisions).sum(dim=-2)
     return mean, variance
+
+
+def tanh_gaussian_sample(mean: th.Tensor, log_std: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """a~ = tanh(u) with u = mean + std * eps, eps ~ N(0, I) (reparameterised), and log pi(a~), summed over the
+    action dimensions: log N(u; mean, std^2) - sum log(1 - a~^2 + 1e-6).
+
+    The same numbers as SB3's ``SquashedDiagGaussianDistribution.log_prob_from_params`` (same random draw, same
+    operations), without building a ``torch.distributions.Normal``, whose argument checks are host syncs."""
+    std = log_std.exp()
+    gaussian_actions = mean + th.randn_like(mean) * std
+    actions = th.tanh(gaussian_actions)
+    log_prob = -((gaussian_actions - mean) ** 2) / (2 * std**2) - std.log() - math.log(math.sqrt(2 * math.pi))
+    return actions, log_prob.sum(dim=-1) - th.log(1 - actions**2 + TANH_EPSILON).sum(dim=-1)
 
 
 def kl_to_standard_normal(mean: th.Tensor, variance: th.Tensor) -> th.Tensor:

@@ -17,7 +17,7 @@ from sb3_vib.buffers import MetaBatch, MultiTaskReplayBuffer
 from sb3_vib.collection import MetaCollectionMixin
 from sb3_vib.faults import FaultGuard, interrupts_as_keyboard_interrupt
 from sb3_vib.persistence import PersistenceMixin
-from sb3_vib.policies import VIBMetaSACPolicy, kl_to_standard_normal
+from sb3_vib.policies import VIBMetaSACPolicy, kl_to_standard_normal, tanh_gaussian_sample
 from sb3_vib.validation import check_policy_and_spaces, check_schedule, validate_hyperparameters
 from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
 
@@ -407,7 +407,7 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, OffPolicyAlgorithm):
 
         # Actor and V see z.detach()
         mean_actions, log_std, _ = self.actor.get_action_dist_params(obs_z_detached)
-        new_actions, log_prob = self.actor.action_dist.log_prob_from_params(mean_actions, log_std)
+        new_actions, log_prob = tanh_gaussian_sample(mean_actions, log_std)  # a~ ~ pi(.|s, z), log pi(a~|s, z)
         log_prob = log_prob.reshape(-1, 1)
         alpha = self.log_ent_coef.exp().detach() if self.log_ent_coef is not None else self.ent_coef_tensor
         self.critic.requires_grad_(False)
