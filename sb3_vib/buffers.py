@@ -178,7 +178,11 @@ class MultiTaskReplayBuffer:
 
     def _gather(self, task_ids: np.ndarray, slots: np.ndarray) -> MetaBatch:
         assert self._storage is not None
-        rows = th.as_tensor(self._storage[task_ids[:, None], slots], device=self.device)  # one gather, one copy
+        gathered = th.from_numpy(self._storage[task_ids[:, None], slots])  # one gather of whole rows
+        if self.device.type == "cuda":  # from pinned memory the copy is asynchronous (pageable memory syncs)
+            rows = gathered.pin_memory().to(self.device, non_blocking=True)
+        else:
+            rows = gathered.to(self.device)
         columns = self._columns()
         return MetaBatch(*(rows[..., columns[key]] for key in FIELDS))
 
