@@ -397,7 +397,9 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, OffPolicyAlgorithm):
         q_values = policy.critic(obs_z, actions)
         critic_loss = th.stack([0.5 * (q - q_backup).pow(2).mean() for q in q_values]).mean()  # J_Q
         kl = kl_to_standard_normal(mean, var)  # one KL per task
-        beta = self.log_kl_weight.exp().detach() if self.log_kl_weight is not None else self.kl_weight_tensor
+        beta = (
+            self.log_kl_weight.exp().detach().reshape(()) if self.log_kl_weight is not None else self.kl_weight_tensor
+        )
         encoder_loss = critic_loss + beta * kl.sum()  # J_E (KL summed over the meta-batch, as PEARL)
         policy.encoder_optimizer.zero_grad()
         self.critic.optimizer.zero_grad()
