@@ -250,6 +250,7 @@ def sac_from_scratch(env_id: str, cfg: dict[str, Any], task_id: int, task: dict,
         "task_id": task_id,
         "task": task,
         "seed": seed,
+        "learning_rate": cfg["sac_learning_rate"],
         "curve": callback.curve,
         "wall_s": time.time() - start,
         "env_steps": int(model.num_timesteps),
@@ -331,7 +332,8 @@ def main() -> None:
     parser.add_argument("--sac-steps", type=int, help="budget of each SAC-from-scratch run")
     parser.add_argument("--sac-tasks", type=int, help="held-out tasks SAC learns from scratch")
     parser.add_argument("--sac-task-ids", type=int, nargs="+", help="these held-out task ids (default: spread)")
-    parser.add_argument("--oracle-steps", type=int)
+    parser.add_argument("--oracle-steps", type=int, help="budget of the oracle SAC (0: no oracle run)")
+    parser.add_argument("--sac-learning-rate", type=float, help="learning rate of SAC and the oracle")
     parser.add_argument("--episodes", type=int, help="meta-test episodes per task (the first on the prior)")
     parser.add_argument("--time-budget", type=float, default=None, help="seconds for the whole run")
     parser.add_argument("--reuse-baselines", type=Path, help="take SAC and oracle runs from this result JSON")
@@ -348,7 +350,7 @@ def main() -> None:
     th.set_num_threads(1)
 
     cfg = copy.deepcopy(CONFIGS[args.env])
-    for key in ("meta_steps", "sac_steps", "sac_tasks", "oracle_steps", "episodes"):
+    for key in ("meta_steps", "sac_steps", "sac_tasks", "oracle_steps", "episodes", "sac_learning_rate"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
     if args.preset:
@@ -428,9 +430,10 @@ def main() -> None:
             print(f"[{time.time() - start:.0f}s] SAC from scratch on task {task_id}", flush=True)
             state["sac"].append(sac_from_scratch(args.env, cfg, int(task_id), tasks[task_id], j, deadline))
             save()
-        print(f"[{time.time() - start:.0f}s] oracle SAC", flush=True)
-        state["oracle"] = oracle(args.env, cfg, tasks, n_train, 0, end)
-        if state["references"] is None:
+        if cfg["oracle_steps"] > 0:
+            print(f"[{time.time() - start:.0f}s] oracle SAC", flush=True)
+            state["oracle"] = oracle(args.env, cfg, tasks, n_train, 0, end)
+        if state["references"] is None and state["oracle"]:
             best = max(state["oracle"]["agnostic"], key=lambda a: a["mean"])
             state["references"] = {
                 "high": state["oracle"]["mean"],

@@ -57,14 +57,24 @@ def _match_steps(curve: list[list[float]], threshold: float) -> tuple[float, boo
     return (float(curve[-1][0]) if curve else float("nan")), False, previous
 
 
-def efficiency_rows(state: dict[str, Any], protocol: str, k: int) -> list[dict[str, Any]]:
+def _lr(state: dict[str, Any], run: dict[str, Any]) -> float:
+    return float(run.get("learning_rate", state["config"].get("sac_learning_rate", float("nan"))))
+
+
+def sac_learning_rates(state: dict[str, Any]) -> list[float]:
+    """The SAC-from-scratch variants (learning rates) present, the run's own config first."""
+    own = state["config"].get("sac_learning_rate")
+    return sorted({_lr(state, r) for r in state["sac"]}, key=lambda lr: (lr != own, lr))
+
+
+def efficiency_rows(state: dict[str, Any], protocol: str, k: int, lr: float | None = None) -> list[dict[str, Any]]:
     """Per (seed, SAC task): VIBMetaSAC's return on that task after ``k`` episodes of context, SAC's steps to
     match it and the ratio to the ``k * horizon`` steps VIBMetaSAC spent."""
     rows = []
     for seed, res in _results(state, protocol).items():
         index = {int(t): i for i, t in enumerate(res.task_ids)}
         for run in state["sac"]:
-            if run["task_id"] not in index or not run["curve"]:
+            if run["task_id"] not in index or not run["curve"] or (lr is not None and _lr(state, run) != lr):
                 continue
             target = float(res.returns[index[run["task_id"]], k])
             vib_steps = float(res.episode_lengths[index[run["task_id"]], :k].sum())
@@ -79,6 +89,7 @@ def efficiency_rows(state: dict[str, Any], protocol: str, k: int) -> list[dict[s
                     matched=matched,
                     before=before,
                     ratio=steps / vib_steps,
+                    lr=_lr(state, run),
                 )
             )
     return rows
@@ -203,27 +214,31 @@ def markdown(state: dict[str, Any]) -> str:
             out += [
                 f"<details><summary>per seed and task: {label}</summary>",
                 "",
-                "| seed | task | k | VIBMetaSAC return (score) | SAC steps to match (previous evaluation) | ratio |",
-                "|---:|---:|---:|---:|---:|---:|",
+                "| seed | task | SAC lr | k | VIBMetaSAC return (score) | SAC steps to match (previous evaluation) "
+                "| ratio |",
+                "|---:|---:|---:|---:|---:|---:|---:|",
             ]
             for k in range(1, episodes):
                 for r in efficiency_rows(state, protocol, k):
                     steps = f"{r['sac_steps']:.0f} ({r['before']:.0f})" if r["matched"] else f"> {r['sac_steps']:.0f}"
                     ratio = f"{r['ratio']:.0f}x" if r["matched"] else f"> {r['ratio']:.0f}x"
                     out.append(
-                        f"| {r['seed']} | {r['task_id']} | {k} | {_fmt(r['target'])} "
+                        f"| {r['seed']} | {r['task_id']} | {r['lr']:g} | {k} | {_fmt(r['target'])} "
                         f"({_fmt(_score(state, r['target']))}) | {steps} | {ratio} |"
                     )
             out += ["", "</details>", ""]
-        out += ["| protocol | k | ratio over (seed, task) |", "|---|---:|---|"]
+        out += ["| protocol | k | SAC lr | ratio over (seed, task) |", "|---|---:|---:|---|"]
         for protocol, label in PROTOCOLS.items():
             for k in range(1, episodes):
-                out.append(f"| {label} | {k} | {_ratio_summary(efficiency_rows(state, protocol, k))} |")
+                for lr in sac_learning_rates(state):
+                    summary = _ratio_summary(efficiency_rows(state, protocol, k, lr))
+                    out.append(f"| {label} | {k} | {lr:g} | {summary} |")
         out += [
             "",
             "SAC from scratch, best return reached: "
             + "; ".join(
-                f"task {r['task_id']}: {_best(state, r)} in {r['env_steps']} steps, {r['wall_s']:.0f} s"
+                f"task {r['task_id']} (lr {_lr(state, r):g}): {_best(state, r)} in {r['env_steps']} steps, "
+                f"{r['wall_s']:.0f} s"
                 for r in state["sac"]
                 if r["curve"]
             ),
@@ -265,17 +280,17 @@ def targets(state: dict[str, Any]) -> list[str]:
                 f"- {label}: adapted return {_fmt(mean[-1])} ±{_fmt(ci[-1])} vs no inference {_fmt(no_inf_value)} "
                 f"(clearly above: {'met' if above else 'NOT met'})"
             )
-        rows = efficiency_rows(state, protocol, best_k)
-        if rows:
+        if not state["sac"]:
+            lines[-1] += "; ratio: SAC baselines not run yet"
+        for lr in sac_learning_rates(state):
+            rows = efficiency_rows(state, protocol, best_k, lr)
             ratio = float(np.median([r["ratio"] for r in rows]))
             bound = sum(not r["matched"] for r in rows)
             lines[-1] += (
-                f"; median ratio at k = {best_k}: {_fmt(ratio, 0)}x"
+                f"; median ratio at k = {best_k} vs SAC lr {lr:g}: {_fmt(ratio, 0)}x"
                 + (f" ({bound} of {len(rows)} lower bounds)" if bound else "")
                 + f" (>= 200x: {'met' if ratio >= 200 else ('NOT met' if not bound else 'NOT shown')})"
             )
-        else:
-            lines[-1] += "; ratio: SAC baselines not run yet"
     return lines or ["(no meta-test yet)"]
 
 
@@ -301,8 +316,12 @@ def write(state: dict[str, Any], stem: Path) -> None:
             f"VIBMetaSAC on held-out {state['env']} tasks (seeds {state['seeds']})",
         )
     if state["sac"]:
+        several = len(sac_learning_rates(state)) > 1
         runs = {
-            f"SAC, task {r['task_id']}": (np.array([c[0] for c in r["curve"]]), np.array([c[1] for c in r["curve"]]))
+            f"SAC, task {r['task_id']}" + (f", lr {_lr(state, r):g}" if several else ""): (
+                np.array([c[0] for c in r["curve"]]),
+                np.array([c[1] for c in r["curve"]]),
+            )
             for r in state["sac"]
             if r["curve"]
         }
