@@ -71,7 +71,8 @@ class ContextEncoder(nn.Module):
 
     def factors(self, context: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Per-transition means and variances, ``(..., K, latent_dim)`` each."""
-        out = self.net(context)
+        # One 2-D pass over every transition of every task: Linear on (n_tasks, K, d) copies in its backward
+        out = self.net(context.reshape(-1, context.shape[-1])).reshape(*context.shape[:-1], -1)
         mean, raw_variance = out[..., : self.latent_dim], out[..., self.latent_dim :]
         return mean, F.softplus(raw_variance).clamp(min=MIN_VARIANCE)
 
