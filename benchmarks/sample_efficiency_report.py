@@ -67,16 +67,19 @@ def sac_learning_rates(state: dict[str, Any]) -> list[float]:
     return sorted({_lr(state, r) for r in state["sac"]}, key=lambda lr: (lr != own, lr))
 
 
-def efficiency_rows(state: dict[str, Any], protocol: str, k: int, lr: float | None = None) -> list[dict[str, Any]]:
+def efficiency_rows(
+    state: dict[str, Any], protocol: str, k: int, lr: float | None = None, pooled: bool = False
+) -> list[dict[str, Any]]:
     """Per (seed, SAC task): VIBMetaSAC's return on that task after ``k`` episodes of context, SAC's steps to
-    match it and the ratio to the ``k * horizon`` steps VIBMetaSAC spent."""
+    match it and the ratio to the ``k * horizon`` steps VIBMetaSAC spent. ``pooled``: the target is the seed's
+    mean return over all held-out tasks instead (no luck from which tasks SAC ran on)."""
     rows = []
     for seed, res in _results(state, protocol).items():
         index = {int(t): i for i, t in enumerate(res.task_ids)}
         for run in state["sac"]:
             if run["task_id"] not in index or not run["curve"] or (lr is not None and _lr(state, run) != lr):
                 continue
-            target = float(res.returns[index[run["task_id"]], k])
+            target = float(res.returns[:, k].mean() if pooled else res.returns[index[run["task_id"]], k])
             vib_steps = float(res.episode_lengths[index[run["task_id"]], :k].sum())
             steps, matched, before = _match_steps(run["curve"], target)
             rows.append(
@@ -227,12 +230,19 @@ def markdown(state: dict[str, Any]) -> str:
                         f"({_fmt(_score(state, r['target']))}) | {steps} | {ratio} |"
                     )
             out += ["", "</details>", ""]
-        out += ["| protocol | k | SAC lr | ratio over (seed, task) |", "|---|---:|---:|---|"]
+        out += [
+            "Summary over seeds and SAC tasks; 'per task' matches VIBMetaSAC's return on the task SAC learns, "
+            "'mean' matches VIBMetaSAC's mean over all held-out tasks (independent of which tasks SAC ran on).",
+            "",
+            "| protocol | k | SAC lr | ratio, per task | ratio, mean over held-out tasks |",
+            "|---|---:|---:|---|---|",
+        ]
         for protocol, label in PROTOCOLS.items():
             for k in range(1, episodes):
                 for lr in sac_learning_rates(state):
-                    summary = _ratio_summary(efficiency_rows(state, protocol, k, lr))
-                    out.append(f"| {label} | {k} | {lr:g} | {summary} |")
+                    per_task = _ratio_summary(efficiency_rows(state, protocol, k, lr))
+                    mean = _ratio_summary(efficiency_rows(state, protocol, k, lr, pooled=True))
+                    out.append(f"| {label} | {k} | {lr:g} | {per_task} | {mean} |")
         out += [
             "",
             "SAC from scratch, best return reached: "
@@ -283,14 +293,15 @@ def targets(state: dict[str, Any]) -> list[str]:
         if not state["sac"]:
             lines[-1] += "; ratio: SAC baselines not run yet"
         for lr in sac_learning_rates(state):
-            rows = efficiency_rows(state, protocol, best_k, lr)
-            ratio = float(np.median([r["ratio"] for r in rows]))
-            bound = sum(not r["matched"] for r in rows)
-            lines[-1] += (
-                f"; median ratio at k = {best_k} vs SAC lr {lr:g}: {_fmt(ratio, 0)}x"
-                + (f" ({bound} of {len(rows)} lower bounds)" if bound else "")
-                + f" (>= 200x: {'met' if ratio >= 200 else ('NOT met' if not bound else 'NOT shown')})"
-            )
+            for k in range(1, k_max + 1):
+                rows = efficiency_rows(state, protocol, k, lr, pooled=True)
+                ratio = float(np.median([r["ratio"] for r in rows]))
+                bound = sum(not r["matched"] for r in rows)
+                lines[-1] += (
+                    f"; median ratio (mean target) at k = {k} vs SAC lr {lr:g}: {_fmt(ratio, 0)}x"
+                    + (f" ({bound} of {len(rows)} lower bounds)" if bound else "")
+                    + f" (>= 200x: {'met' if ratio >= 200 else ('NOT met' if not bound else 'NOT shown')})"
+                )
     return lines or ["(no meta-test yet)"]
 
 
