@@ -273,7 +273,7 @@ CATEGORIES = {
 }
 
 
-def profile_rows(model: VIBMetaSAC, steps: int = 3) -> tuple[list[str], list[str], float]:
+def profile_rows(model: VIBMetaSAC, steps: int = 3) -> tuple[list[str], list[str], dict[str, float]]:
     model.train(1, model.batch_size)
     with profiler.profile(activities=[profiler.ProfilerActivity.CPU]) as prof:
         model.train(steps, model.batch_size)
@@ -289,7 +289,7 @@ def profile_rows(model: VIBMetaSAC, steps: int = 3) -> tuple[list[str], list[str
         f"{100 * e.self_cpu_time_total / whole:.0f}% |"
         for e in top
     ]
-    return category_rows, top_rows, 100 * shares["matmul (mm, addmm)"] / whole
+    return category_rows, top_rows, {name: 100 * us / whole for name, us in shares.items()}
 
 
 # -- report -----------------------------------------------------------------------------------------------------
@@ -395,7 +395,9 @@ def main() -> None:
     print("memory ...", flush=True)
     memory, memory_ratio = memory_rows()
     print("profile ...", flush=True)
-    category_rows, top_rows, matmul_share = profile_rows(vib_large)
+    category_rows, top_rows, share = profile_rows(vib_large)
+    layer_pct = 100 * layer.rate("cpu") * layer.per_unit / mm_rate["cpu"]
+    passes = share["ReLU and its backward"] + share["copies (mostly addmm's bias broadcast)"]
     missed = ratio_large["best"] < 1.0
 
     fmt = lambda r: f"{r['best']:.2f}x best / {r['median']:.2f}x median / {r['cpu']:.2f}x CPU time"  # noqa: E731
@@ -428,13 +430,17 @@ def main() -> None:
         "",
         "## What bounds the numbers",
         "",
-        f"- The step is matmul-bound: {matmul_share:.0f}% of its self CPU time is mm / addmm (profile below); the "
+        f"- The step is matmul-bound: {share['matmul (mm, addmm)']:.0f}% of its self CPU time is mm / addmm (profile "
+        "below); the "
         "rest is the ReLU passes, addmm's bias copies and small ops; the fused Adam steps are about 1%. No host "
         "sync happens inside a step (tests/test_throughput_paths.py), and train() syncs once for its logs.",
-        f"- The floor: for the shape of a 3x300 layer (4096 rows) MKL reaches "
-        f"{100 * layer.rate('cpu') * layer.per_unit / mm_rate['cpu']:.0f}% of its 2048^2 rate (CPU time), and a "
-        f"VIBMetaSAC step runs at {pct_layer:.0f}% of that layer-shaped rate: most of the gap to the square-matrix "
-        "rate is the GEMM shape (K = 300), not overhead.",
+        f"- The floor: for the shape of a 3x300 layer (4096 rows) MKL reaches {layer_pct:.0f}% of its 2048^2 rate "
+        f"(CPU time) and a VIBMetaSAC step {pct_large['cpu']:.0f}% ({pct_layer:.0f}% of the layer-shaped rate). Of "
+        f"the {round(100 - pct_large['cpu'])} points missing, {round(100 - layer_pct)} are the GEMM shape itself "
+        f"(K = 300) and {round(100 - pct_large['cpu']) - round(100 - layer_pct)} the rest: the memory-bound passes "
+        f"(ReLU, its backward and addmm's bias copies, {passes:.0f}% of the profiled step), the thin layers "
+        "(K = 22 to 28 in, 1 out: the last layer's input gradient is an outer product) and the encoder's 200-wide "
+        "matrices.",
         f"- Against SAC both run the same kernels at the same shapes. VIBMetaSAC's SAC-shaped work is "
         f"{(total(vflops) - encoder_flops) / 1e9:.2f} GFLOP against SAC's {total(sflops) / 1e9:.2f} (SAC's actor "
         "loss also computes critic weight gradients, and it runs pi(s') and a target critic where VIBMetaSAC runs V "
@@ -523,7 +529,10 @@ def main() -> None:
         "",
         f"One iteration of PEARL's cheetah-vel schedule (5 tasks x 1000 env steps, 2000 gradient steps) at the "
         f"fastest collection rate and the best train() rate above: {iteration[0]:,.0f} s collecting, "
-        f"{iteration[1]:,.0f} s training ({100 * iteration[0] / sum(iteration):.1f}% collecting).",
+        f"{iteration[1]:,.0f} s training ({100 * iteration[0] / sum(iteration):.1f}% collecting). The loop runs below "
+        "env.step because of what it adds per step: predict through SB3 on 2 to 4 rows (MKL's GEMMs at that size "
+        "reach a few GFLOP/s), the MultiTaskVecEnv context recording, the NaN check and the buffer add; at this "
+        "share of an iteration it is left as is.",
         "",
         "## Memory (fresh process per row, 100 train tasks, buffer_size 100,000, HalfCheetah rows)",
         "",
