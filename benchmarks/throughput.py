@@ -74,10 +74,11 @@ def sac_model(batch: int, size: int = 20_000) -> SAC:
 
 
 def compile_networks(model: VIBMetaSAC) -> None:
-    """The experiment behind "no torch.compile flag": every MLP compiled in place (state-dict keys unchanged)."""
+    """The experiment behind "no torch.compile flag": every MLP's forward compiled (state-dict keys unchanged).
+    (``nn.Module.compile()`` compiled nothing with this torch: no dynamo frame was ever captured.)"""
     p = model.policy
     for net in (p.actor.latent_pi, *p.critic.q_networks, p.value_net, p.value_target, p.encoder.net):
-        net.compile()
+        net.forward = th.compile(net.forward)
 
 
 # -- FLOPs ------------------------------------------------------------------------------------------------------
@@ -471,11 +472,12 @@ def main() -> None:
     ]
     if not args.no_compile:
         lines += [
-            f"torch.compile row: every MLP `.compile()`d in place (first call {compile_seconds:.0f} s): "
-            f"{100 * (cases[6].rate() / vl.rate() - 1):+.0f}% best, "
-            f"{100 * (cases[6].rate('cpu') / vl.rate('cpu') - 1):+.0f}% CPU time against eager. The matmuls stay MKL "
-            "calls and only the bias+ReLU passes could fuse, so there is no compile flag: a gain within the noise "
-            "of this machine is not worth the compile time and its failure modes.",
+            f"torch.compile row: every MLP's forward through `torch.compile` (inductor; first train() call "
+            f"{compile_seconds:.0f} s): {100 * (cases[6].rate() / vl.rate() - 1):+.0f}% best, "
+            f"{100 * (cases[6].rate('cpu') / vl.rate('cpu') - 1):+.0f}% CPU time against eager. The matmuls stay "
+            "ATen/MKL calls; only the pointwise passes and the bias-gradient sums fuse, and inductor's generated C++ "
+            "kernels for them took longer than the ATen ops they replace (profiled). Hence no compile flag. "
+            "(`nn.Module.compile()` compiled nothing with this torch: no dynamo frame was captured.)",
             "",
         ]
     lines += [
