@@ -424,7 +424,7 @@ def main() -> None:
         picks = test_ids[np.linspace(0, len(test_ids) - 1, cfg["sac_tasks"]).round().astype(int)]
         if args.sac_task_ids:
             picks = np.array(args.sac_task_ids)
-        n_runs = len(picks) + 1
+        n_runs = len(picks) + (cfg["oracle_steps"] > 0)
         for j, task_id in enumerate(picks):
             deadline = time.time() + (end - time.time()) / (n_runs - j) if np.isfinite(end) else end
             print(f"[{time.time() - start:.0f}s] SAC from scratch on task {task_id}", flush=True)

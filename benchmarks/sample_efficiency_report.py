@@ -357,16 +357,26 @@ def merge(paths: list[Path], baselines: list[Path] | None) -> dict[str, Any]:
     for other in states[1:]:
         state["vib"].update(other["vib"])
     state["seeds"] = sorted(int(s) for s in state["vib"])
+    # of several SAC runs on one task with one learning rate, keep the longest
+    longest: dict[tuple[int, float], dict[str, Any]] = {}
+    for path_state in states[1:]:
+        state["sac"] += path_state["sac"]
     state["command"] = "` and `".join(s["command"] for s in states)
     state["status"] = "complete" if all(s["status"] == "complete" for s in states) else "partial"
-    for path in baselines or []:  # SAC runs are concatenated (sorted by task), the last oracle wins
+    for path in baselines or []:  # SAC runs are concatenated, the last oracle (and its references) wins
         base = json.loads(path.read_text())
-        state["sac"] = sorted([*state["sac"], *base["sac"]], key=lambda r: r["task_id"])
-        state["oracle"] = base["oracle"] or state["oracle"]
-        state["references"] = state.get("references") or base["references"]
+        state["sac"] = [*state["sac"], *base["sac"]]
+        if base["oracle"]:
+            state["oracle"] = base["oracle"]
+            state["references"] = base["references"] or state.get("references")
         state["command"] += f"` and `{base['command']}"
         budgets = {k: v for k, v in base["config"].items() if k.startswith(("sac", "oracle", "eval"))}
         state.setdefault("baseline_budgets", []).append(budgets)
+    for run in state["sac"]:
+        key = (run["task_id"], _lr(state, run))
+        if key not in longest or run["env_steps"] > longest[key]["env_steps"]:
+            longest[key] = run
+    state["sac"] = sorted(longest.values(), key=lambda r: (r["task_id"], _lr(state, r)))
     return state
 
 
