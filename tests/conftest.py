@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import pytest
 import torch as th
+from gymnasium import spaces
 
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import VIBMetaSAC
+from sb3_vib.envs import TaskEnvMixin
 
 th.set_num_threads(1)
 
@@ -38,3 +41,24 @@ def trained_tiny() -> VIBMetaSAC:
     model = tiny_model()
     model.learn(300)
     return model
+
+
+class SpacesTaskEnv(TaskEnvMixin, gym.Env):
+    """A task-API env with the given spaces, to check what VIBMetaSAC refuses."""
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space):
+        self.observation_space, self.action_space = observation_space, action_space
+        self._task = {"goal": 0}
+
+    def sample_tasks(self, n, seed=None):
+        return [{"goal": i} for i in range(n)]
+
+    def _apply_task(self, task):
+        pass
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, False, False, {}

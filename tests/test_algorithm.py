@@ -9,8 +9,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
 from sb3_vib import MultiTaskVecEnv, VIBMetaSAC
-from sb3_vib.envs import TaskEnvMixin
-from tests.conftest import TINY, tiny_model
+from tests.conftest import TINY, SpacesTaskEnv, tiny_model
 
 
 def _losses_and_actions(seed):
@@ -117,27 +116,6 @@ def test_adapt_accepts_the_wrappers_context():
 # -- bad input ------------------------------------------------------------------------------------------------
 
 
-class DiscreteTaskEnv(TaskEnvMixin, gym.Env):
-    observation_space = spaces.Box(-1, 1, (2,), np.float32)
-    action_space = spaces.Discrete(3)
-
-    def __init__(self):
-        self._task = {"goal": 0}
-
-    def sample_tasks(self, n, seed=None):
-        return [{"goal": i} for i in range(n)]
-
-    def _apply_task(self, task):
-        pass
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(2, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(2, np.float32), 0.0, False, True, {}
-
-
 def test_env_without_task_api_is_refused():
     with pytest.raises(TypeError, match="lacks sample_tasks, set_task, get_task"):
         VIBMetaSAC("MlpPolicy", "Pendulum-v1")
@@ -145,7 +123,7 @@ def test_env_without_task_api_is_refused():
 
 def test_discrete_actions_are_refused():
     with pytest.raises(ValueError, match="continuous Box action space"):
-        VIBMetaSAC("MlpPolicy", gym.wrappers.TimeLimit(DiscreteTaskEnv(), 10))
+        VIBMetaSAC("MlpPolicy", gym.wrappers.TimeLimit(SpacesTaskEnv(spaces.Box(-1, 1, (2,)), spaces.Discrete(3)), 10))
 
 
 def test_context_of_wrong_width_is_refused(trained_tiny):

@@ -21,7 +21,6 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.sac.policies import SACPolicy
 
 from sb3_vib import MultiTaskVecEnv, VIBMetaSAC, VIBMetaSACPolicy
-from sb3_vib.envs import TaskEnvMixin
 from sb3_vib.faults import NonFiniteError, critical_section, interrupts_as_keyboard_interrupt
 from sb3_vib.persistence import (
     IterationCheckpointCallback,
@@ -29,28 +28,7 @@ from sb3_vib.persistence import (
     load_latest_checkpoint,
     restore_rng_state,
 )
-from tests.conftest import tiny_model
-
-
-class SpacesTaskEnv(TaskEnvMixin, gym.Env):
-    """A task-API env with the given spaces, to check what VIBMetaSAC refuses."""
-
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space):
-        self.observation_space, self.action_space = observation_space, action_space
-        self._task = {"goal": 0}
-
-    def sample_tasks(self, n, seed=None):
-        return [{"goal": i} for i in range(n)]
-
-    def _apply_task(self, task):
-        pass
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return self.observation_space.sample(), {}
-
-    def step(self, action):
-        return self.observation_space.sample(), 0.0, False, False, {}
+from tests.conftest import SpacesTaskEnv, tiny_model
 
 
 def _spaces_env(obs, act):
