@@ -50,23 +50,9 @@ import sample_efficiency_report as report
 
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import MultiTaskVecEnv, VIBMetaSAC, evaluate_adaptation
-from sb3_vib.envs.presets import get_preset
+from sb3_vib.envs.presets import get_preset, pointgoal_cpu_kwargs
 
-POINT_KWARGS: dict[str, Any] = dict(  # examples/quickstart.py's DEMO_KWARGS (copied: the benchmark must not drift)
-    learning_rate=1e-3,
-    reward_scale=20.0,
-    gamma=0.9,
-    initial_steps_per_task=100,
-    prior_steps=40,
-    posterior_steps=40,
-    tasks_per_iteration=10,
-    gradient_steps=200,
-    meta_batch_size=16,
-    batch_size=64,
-    context_batch_size=32,
-    use_next_obs_in_context=True,
-    policy_kwargs=dict(net_arch=[64, 64, 64], encoder_net_arch=[64, 64, 64]),
-)
+POINT_KWARGS: dict[str, Any] = pointgoal_cpu_kwargs()  # what make demo and the learning test run
 
 
 def _cheetah_kwargs() -> dict[str, Any]:

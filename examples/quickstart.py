@@ -17,24 +17,11 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_vib import VIBMetaSAC, evaluate_adaptation
+from sb3_vib.envs.presets import pointgoal_cpu_kwargs
 from sb3_vib.plotting import plot_adaptation_curve
 
 # Small, fast settings for a 2-core demo (the paper's Table 2 defaults are for MuJoCo and a GPU).
-DEMO_KWARGS = dict(
-    learning_rate=1e-3,
-    reward_scale=20.0,  # the goal's reward differences are small (a step moves 0.1): scale them up
-    gamma=0.9,  # horizon 20, as PEARL's point robot
-    initial_steps_per_task=100,
-    prior_steps=40,
-    posterior_steps=40,
-    tasks_per_iteration=10,
-    gradient_steps=200,
-    meta_batch_size=16,
-    batch_size=64,
-    context_batch_size=32,
-    use_next_obs_in_context=True,
-    policy_kwargs=dict(net_arch=[64, 64, 64], encoder_net_arch=[64, 64, 64]),
-)
+DEMO_KWARGS = pointgoal_cpu_kwargs()
 
 
 def main() -> None:

@@ -184,7 +184,7 @@ class VIBMetaSACPolicy(BasePolicy):
     def _make_optimizer(self, params: Any, lr: float) -> th.optim.Optimizer:
         kwargs = dict(self.optimizer_kwargs)
         if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and not {"fused", "foreach"} & kwargs.keys():
-            kwargs["fused"] = True  # one kernel per step instead of one per tensor: measured ~25% faster updates
+            kwargs["fused"] = True  # one kernel per step instead of one per tensor
         return self.optimizer_class(params, lr=lr, **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

@@ -128,12 +128,14 @@ class MultiTaskVecEnv(VecEnvWrapper):
         obs, rewards, dones, infos = self.venv.step_wait()
         flat_obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
         if self._last_obs is not None and self._actions is not None:
-            for i in range(self.num_envs):
-                next_obs = infos[i]["terminal_observation"] if dones[i] else flat_obs[i]
-                row = np.concatenate(
-                    [self._last_obs[i], self._actions[i], [rewards[i]], np.asarray(next_obs, np.float32).ravel()]
-                )
-                self._contexts[i].append(row.astype(np.float32))
+            next_obs = flat_obs.copy()
+            for i in np.flatnonzero(dones):  # the episode's real last observation, not the reset one
+                next_obs[i] = np.asarray(infos[i]["terminal_observation"], np.float32).ravel()
+            rows = np.concatenate(
+                [self._last_obs, self._actions, np.asarray(rewards, np.float32)[:, None], next_obs], 1
+            )
+            for context, row in zip(self._contexts, rows, strict=True):
+                context.append(row)
         for i, info in enumerate(infos):
             info["task_id"] = int(self._task_ids[i])
         self._last_obs = flat_obs

@@ -4,17 +4,12 @@ A broken encoder (one that ignores its context) cannot pass: the test also feeds
 context of a *different* held-out task, which must do worse than the task's own context.
 """
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_vib import MultiTaskVecEnv, VIBMetaSAC, evaluate_adaptation
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
-from quickstart import DEMO_KWARGS
+from sb3_vib.envs.presets import pointgoal_cpu_kwargs
 
 
 def _episode_return(model, env, task_id, context):
@@ -30,7 +25,7 @@ def _episode_return(model, env, task_id, context):
 
 @pytest.mark.slow
 def test_adaptation_beats_prior_on_held_out_goals():
-    model = VIBMetaSAC("MlpPolicy", make_vec_env("PointGoal-v0", n_envs=10, seed=0), seed=0, **DEMO_KWARGS)
+    model = VIBMetaSAC("MlpPolicy", make_vec_env("PointGoal-v0", n_envs=10, seed=0), seed=0, **pointgoal_cpu_kwargs())
     model.learn(40_000)
 
     result = evaluate_adaptation(model, make_vec_env("PointGoal-v0", n_envs=10, seed=1), n_episodes=3)

@@ -188,3 +188,27 @@ def get_preset(env_id: str) -> dict[str, Any]:
         return copy.deepcopy(PRESETS[env_id])
     except KeyError:
         raise KeyError(f"No VIBMetaSAC preset for {env_id!r}; known ids: {', '.join(sorted(PRESETS))}") from None
+
+
+# PointGoal-v0 on a 2-core CPU: small networks and a short schedule, what `make demo`, the learning test and
+# the sample-efficiency benchmark run (the benchmark's results add gradient_steps=400). Not PEARL's numbers.
+POINTGOAL_CPU: dict[str, Any] = dict(
+    learning_rate=1e-3,
+    reward_scale=20.0,  # the goal's reward differences are small (a step moves 0.1): scale them up
+    gamma=0.9,  # horizon 20, as PEARL's point robot
+    initial_steps_per_task=100,
+    prior_steps=40,
+    posterior_steps=40,
+    tasks_per_iteration=10,
+    gradient_steps=200,
+    meta_batch_size=16,
+    batch_size=64,
+    context_batch_size=32,
+    use_next_obs_in_context=True,
+    policy_kwargs=dict(net_arch=[64, 64, 64], encoder_net_arch=[64, 64, 64]),
+)
+
+
+def pointgoal_cpu_kwargs() -> dict[str, Any]:
+    """A copy of :data:`POINTGOAL_CPU`, the small PointGoal-v0 configuration for a CPU."""
+    return copy.deepcopy(POINTGOAL_CPU)
