@@ -157,12 +157,13 @@ class AdaptationResult:
         lines = [head, "|---:|" + "---:|" * self.n_episodes]
         for i, row in enumerate(self.returns):
             task = self.tasks[i] if i < len(self.tasks) else ""
-            label = f"{self.task_ids[i]} {_short(task)}".strip()
+            label = f"{self.task_ids[i]} {task_label(task)}".strip()
             lines.append(f"| {label} | " + " | ".join(f"{r:.2f}" for r in row) + " |")
         return "\n".join(lines)
 
 
-def _short(task: Any) -> str:
+def task_label(task: Any) -> str:
+    """A short label of a task's small numeric parameters, e.g. ``(goal=1.00,0.00)``; empty for other tasks."""
     if not isinstance(task, dict):
         return ""
     parts = []
@@ -308,6 +309,11 @@ class _Options:
     infer: bool
 
 
+def stack_context(rows: list[np.ndarray], width: int) -> np.ndarray:
+    """Context rows ``[s, a, r, s']`` as one ``(n, width)`` array; ``(0, width)`` for none (the prior)."""
+    return np.stack(rows) if rows else np.zeros((0, width), dtype=np.float32)
+
+
 @th.no_grad()
 def posterior(model: VIBMetaSAC, contexts: Sequence[np.ndarray]) -> tuple[th.Tensor, th.Tensor]:
     """Posterior mean and variance of each context (rows ``[s, a, r, s']``), one row per context; an empty
@@ -336,12 +342,9 @@ def _adapt_on_tasks(
     contexts: list[list[np.ndarray]] = [[] for _ in range(n_envs)]
     returns, lengths = np.zeros((n, n_episodes)), np.zeros((n, n_episodes), dtype=np.int64)
 
-    def as_array(rows: list[np.ndarray]) -> np.ndarray:
-        return np.stack(rows) if rows else np.zeros((0, width), dtype=np.float32)
-
     def set_latent(noise: th.Tensor) -> None:
         if options.infer:
-            mean, var = posterior(model, [as_array(c) for c in contexts])
+            mean, var = posterior(model, [stack_context(c, width) for c in contexts])
         else:
             mean = th.zeros((n_envs, policy.latent_dim), device=model.device)
             var = th.ones_like(mean)

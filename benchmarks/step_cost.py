@@ -1,0 +1,90 @@
+"""What one VIBMetaSAC / SAC gradient step costs: its FLOPs (the floor of the throughput benchmark) and where its
+CPU time goes (torch.profiler). Used by ``benchmarks/throughput.py``."""
+
+from __future__ import annotations
+
+from stable_baselines3 import SAC
+from torch import nn, profiler
+
+from sb3_vib import VIBMetaSAC
+
+
+# -- FLOPs ------------------------------------------------------------------------------------------------------
+def linears(*modules: nn.Module) -> list[nn.Linear]:
+    return [m for module in modules for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+def pass_flops(layers: list[nn.Linear], rows: int, wgrad: bool, igrad: str) -> tuple[float, float]:
+    """(forward, backward) FLOPs of ``layers`` over ``rows``: forward 2*in*out*rows per Linear; backward the weight
+    gradient (same count, if ``wgrad``) and the input gradient (same count) of every layer ("all"), of every layer
+    but the first (whose input needs no gradient: "hidden") or of none ("none")."""
+    fwd = sum(2 * m.in_features * m.out_features * rows for m in layers)
+    bwd = fwd if wgrad else 0
+    if igrad != "none":
+        bwd += fwd - (2 * layers[0].in_features * layers[0].out_features * rows if igrad == "hidden" else 0)
+    return fwd, bwd
+
+
+def vib_flops(model: VIBMetaSAC) -> list[tuple[str, int, float, float]]:
+    p, rows, ctx_rows = model.policy, model.meta_batch_size * model.batch_size, model.meta_batch_size
+    ctx_rows *= model.context_batch_size
+    q_nets, actor = linears(*p.critic.q_networks), linears(p.actor.latent_pi, p.actor.mu, p.actor.log_std)
+    passes = [
+        ("E(c), J_E: weights, hidden inputs", ctx_rows, linears(p.encoder), True, "hidden"),
+        ("V_target(s', z), no grad", rows, linears(p.value_target), False, "none"),
+        ("Q1, Q2 (s, a, z), J_Q: weights, all inputs (z)", rows, q_nets, True, "all"),
+        ("pi(s, z), J_pi: weights, hidden inputs", rows, actor, True, "hidden"),
+        ("Q1, Q2 (s, a~, z), J_pi: inputs (a~) only", rows, q_nets, False, "all"),
+        ("V(s, z), J_V: weights, hidden inputs", rows, linears(p.value_net), True, "hidden"),
+    ]
+    return [(name, n, *pass_flops(layers, n, w, i)) for name, n, layers, w, i in passes]
+
+
+def sac_flops(model: SAC) -> list[tuple[str, int, float, float]]:
+    p, rows = model.policy, model.batch_size
+    q_nets, actor = linears(*p.critic.q_networks), linears(p.actor.latent_pi, p.actor.mu, p.actor.log_std)
+    passes = [
+        ("pi(s): weights, hidden inputs", rows, actor, True, "hidden"),
+        ("pi(s'), no grad", rows, actor, False, "none"),
+        ("Q1', Q2' target (s', a'), no grad", rows, linears(*p.critic_target.q_networks), False, "none"),
+        ("Q1, Q2 (s, a): weights, hidden inputs", rows, q_nets, True, "hidden"),
+        ("Q1, Q2 (s, a~): weights (not frozen) and all inputs", rows, q_nets, True, "all"),
+    ]
+    return [(name, n, *pass_flops(layers, n, w, i)) for name, n, layers, w, i in passes]
+
+
+def total(flops: list[tuple[str, int, float, float]]) -> float:
+    return sum(f + b for _, _, f, b in flops)
+
+
+def flop_rows(flops: list[tuple[str, int, float, float]]) -> list[str]:
+    rows = [f"| {name} | {n:,} | {f / 1e9:.3f} | {b / 1e9:.3f} |" for name, n, f, b in flops]
+    return [*rows, f"| **total** | | | **{total(flops) / 1e9:.2f}** |"]
+
+
+# -- profile ----------------------------------------------------------------------------------------------------
+CATEGORIES = {
+    "matmul (mm, addmm)": ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"),
+    "ReLU and its backward": ("aten::clamp_min_", "aten::clamp_min", "aten::threshold_backward"),
+    "copies (mostly addmm's bias broadcast)": ("aten::copy_",),
+    "optimizer (fused Adam)": ("aten::_fused_adam_",),
+}
+
+
+def profile_rows(model: VIBMetaSAC, steps: int = 3) -> tuple[list[str], list[str], dict[str, float]]:
+    model.train(1, model.batch_size)
+    with profiler.profile(activities=[profiler.ProfilerActivity.CPU]) as prof:
+        model.train(steps, model.batch_size)
+    events = prof.key_averages()
+    self_us = {e.key: e.self_cpu_time_total for e in events}
+    whole = sum(self_us.values())
+    shares = {name: sum(self_us.get(k, 0) for k in keys) for name, keys in CATEGORIES.items()}
+    shares["everything else"] = whole - sum(shares.values())
+    category_rows = [f"| {name} | {us / steps / 1e3:,.1f} | {100 * us / whole:.0f}% |" for name, us in shares.items()]
+    top = sorted(events, key=lambda e: -e.self_cpu_time_total)[:10]
+    top_rows = [
+        f"| `{e.key}` | {e.count // steps} | {e.self_cpu_time_total / steps / 1e3:,.1f} | "
+        f"{100 * e.self_cpu_time_total / whole:.0f}% |"
+        for e in top
+    ]
+    return category_rows, top_rows, {name: 100 * us / whole for name, us in shares.items()}
