@@ -211,6 +211,7 @@ VARIANTS = {
     "episode": dict(),
     "first": dict(sample_latent="first"),
     "step": dict(infer_every_step=True),
+    "step_first": dict(infer_every_step=True, sample_latent="first"),
     "no_inference": dict(infer=False),
     "no_inference_mean": dict(infer=False, sample_latent=False),
 }

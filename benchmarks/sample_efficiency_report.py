@@ -19,6 +19,7 @@ PROTOCOLS = {
     "episode": "z ~ posterior, re-inferred after every episode (PEARL)",
     "first": "z ~ prior in episode 1, then the posterior mean after every episode",
     "step": "z ~ posterior, re-inferred after every step",
+    "step_first": "z re-inferred after every step: sampled from it in episode 1, its mean afterwards",
 }
 
 

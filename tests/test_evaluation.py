@@ -91,8 +91,20 @@ def test_parameters_unchanged_and_checked(model):
         model.policy.load_state_dict(saved)
 
 
-def hand_written(model, seed: int, n_episodes: int, sample_after_first: bool = True) -> np.ndarray:
-    """Algorithm 2 written out: per test task, prior first, then adapt() to all its transitions so far."""
+def infer(policy, context: list[np.ndarray], noise: th.Tensor) -> None:
+    """z = posterior mean + std * noise of the transitions so far (the prior for none)."""
+    if context:
+        policy.adapt(np.stack(context))
+    else:
+        policy.reset_latent()
+    policy.set_latent(policy.latent_mean + policy.latent_var.sqrt() * noise)
+
+
+def hand_written(
+    model, seed: int, n_episodes: int, sample_after_first: bool = True, every_step: bool = False
+) -> np.ndarray:
+    """Algorithm 2 written out: per test task, prior first, then adapt() to all its transitions so far (after
+    every episode, or also after every step)."""
     env = gym.make("PointGoal-v0")
     generator = th.Generator().manual_seed(seed)
     policy = model.policy
@@ -105,11 +117,7 @@ def hand_written(model, seed: int, n_episodes: int, sample_after_first: bool = T
             noise = th.zeros((1, model.latent_dim))
             if sample_after_first or episode == 0:
                 noise = th.randn((1, model.latent_dim), generator=generator)
-            if context:
-                policy.adapt(np.stack(context))
-            else:
-                policy.reset_latent()
-            policy.set_latent(policy.latent_mean + policy.latent_var.sqrt() * noise)
+            infer(policy, context, noise)
             obs, _ = env.reset(seed=seed)
             total, done = 0.0, False
             while not done:
@@ -118,6 +126,8 @@ def hand_written(model, seed: int, n_episodes: int, sample_after_first: bool = T
                 context.append(np.concatenate([obs, action, [reward], next_obs]).astype(np.float32))
                 total += float(reward)
                 obs, done = next_obs, terminated or truncated
+                if every_step and not done:
+                    infer(policy, context, noise)
             row.append(total)
         returns.append(row)
     policy.reset_latent()
@@ -145,6 +155,17 @@ def test_prior_sample_first_then_posterior_mean(model):
     np.testing.assert_allclose(result.returns, expected, rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="sample_latent"):
         evaluate_adaptation(model, n_episodes=1, sample_latent="last")
+
+
+@pytest.mark.parametrize("sample_latent", [True, "first"])
+def test_inference_after_every_step_equals_a_hand_written_loop(model, sample_latent):
+    expected = hand_written(model, seed=5, n_episodes=2, sample_after_first=sample_latent is True, every_step=True)
+    result = evaluate_adaptation(
+        model, "PointGoal-v0", n_episodes=2, seed=5, sample_latent=sample_latent, infer_every_step=True
+    )
+    np.testing.assert_allclose(result.returns, expected, rtol=1e-5, atol=1e-5)
+    per_episode = evaluate_adaptation(model, "PointGoal-v0", n_episodes=2, seed=5, sample_latent=sample_latent)
+    assert not np.allclose(per_episode.returns, result.returns)  # the within-episode inference changed the actions
 
 
 def test_result_fields():
