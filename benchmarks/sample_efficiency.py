@@ -52,7 +52,8 @@ import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import MultiTaskVecEnv, VIBMetaSAC, evaluate_adaptation
 from sb3_vib.envs.presets import get_preset, pointgoal_cpu_kwargs
 
-POINT_KWARGS: dict[str, Any] = pointgoal_cpu_kwargs()  # what make demo and the learning test run
+# what make demo and the learning test run, with 4x their updates (42.4k in 50k env steps): the committed results
+POINT_KWARGS: dict[str, Any] = {**pointgoal_cpu_kwargs(), "gradient_steps": 800}
 
 
 def _cheetah_kwargs() -> dict[str, Any]:

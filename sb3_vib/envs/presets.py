@@ -191,7 +191,7 @@ def get_preset(env_id: str) -> dict[str, Any]:
 
 
 # PointGoal-v0 on a 2-core CPU: small networks and a short schedule, what `make demo`, the learning test and
-# the sample-efficiency benchmark run (the benchmark's results add gradient_steps=400). Not PEARL's numbers.
+# the sample-efficiency benchmark run (the benchmark runs it with gradient_steps=800). Not PEARL's numbers.
 POINTGOAL_CPU: dict[str, Any] = dict(
     learning_rate=1e-3,
     reward_scale=20.0,  # the goal's reward differences are small (a step moves 0.1): scale them up
