@@ -329,14 +329,13 @@ def write(state: dict[str, Any], stem: Path) -> None:
         )
     if state["sac"]:
         several = len(sac_learning_rates(state)) > 1
-        runs = {
-            f"SAC, task {r['task_id']}" + (f", lr {_lr(state, r):g}" if several else ""): (
-                np.array([c[0] for c in r["curve"]]),
-                np.array([c[1] for c in r["curve"]]),
-            )
-            for r in state["sac"]
-            if r["curve"]
-        }
+        label = lambda r: f"SAC, task {r['task_id']}" + (f", lr {_lr(state, r):g}" if several else "")  # noqa: E731
+        done = [r for r in state["sac"] if r["curve"]]
+        runs = {label(r): (np.array([c[0] for c in r["curve"]]), np.array([c[1] for c in r["curve"]])) for r in done}
+        task_ids = sorted({r["task_id"] for r in done})
+        rates = sorted({_lr(state, r) for r in done})
+        style = lambda r: ("-", "--", ":")[rates.index(_lr(state, r)) % 3]  # noqa: E731
+        styles = {label(r): (task_ids.index(r["task_id"]), style(r)) for r in done}
         sac_lines = {}
         if curves:
             mean, _ = curves[PROTOCOLS["episode"]]
@@ -348,6 +347,7 @@ def write(state: dict[str, Any], stem: Path) -> None:
             stem.parent / f"{stem.name}_from_scratch.png",
             sac_lines,
             f"SAC from scratch on held-out {state['env']} tasks",
+            styles,
         )
 
 

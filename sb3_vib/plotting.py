@@ -94,13 +94,16 @@ def plot_learning_curves(
     path: str | Path,
     lines: dict[str, float] | None = None,
     title: str = "SAC from scratch on held-out tasks",
+    styles: dict[str, tuple[int, str]] | None = None,
 ) -> Path:
     """Learning curves ``label -> (env steps, return)`` on a log step axis, with horizontal reference lines
-    (e.g. VIBMetaSAC's adapted return); saved as a PNG."""
+    (e.g. VIBMetaSAC's adapted return); saved as a PNG. ``styles`` maps a label to (colour index, line style),
+    e.g. one colour per task and one style per learning rate; by default each curve gets its own colour."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for j, (label, (steps, returns)) in enumerate(runs.items()):
-        ax.plot(steps, returns, marker=".", color=f"C{j % 3}", alpha=0.8, linewidth=1, label=label)
+        colour, style = (styles or {}).get(label, (j, "-"))
+        ax.plot(steps, returns, marker=".", color=f"C{colour % 10}", ls=style, alpha=0.8, linewidth=1, label=label)
     _reference_lines(ax, lines)
     ax.set_xscale("log")
     ax.set_xlabel("env steps on the task (SAC from scratch)")
