@@ -64,7 +64,7 @@ def _cheetah_kwargs() -> dict[str, Any]:
         prior_steps=200,
         posterior_steps=200,
         tasks_per_iteration=5,
-        gradient_steps=500,
+        gradient_steps=800,  # 0.4 updates per env step, as PEARL's 2000 per 5 x 1000 steps
         meta_batch_size=8,
         batch_size=128,
         learning_rate=1e-3,

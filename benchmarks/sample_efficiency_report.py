@@ -117,7 +117,7 @@ def markdown(state: dict[str, Any]) -> str:
     env, horizon = state["env"], state["horizon"]
     ref = state.get("references") or {}
     out = [f"# Sample efficiency on new tasks: {env}", ""]
-    if state["status"] != "complete":
+    if state["status"] in ("running", "partial"):  # interrupted; "time budget reached" ran every phase, shorter
         out += [f"**Partial result** (status: {state['status']}, {state.get('elapsed_s', 0):.0f} s elapsed).", ""]
     out += [
         f"Command: `{state['command']}`",
@@ -363,7 +363,7 @@ def merge(paths: list[Path], baselines: list[Path] | None) -> dict[str, Any]:
     for path_state in states[1:]:
         state["sac"] += path_state["sac"]
     state["command"] = "` and `".join(s["command"] for s in states)
-    state["status"] = "complete" if all(s["status"] == "complete" for s in states) else "partial"
+    state["status"] = "partial" if any(s["status"] in ("running", "partial") for s in states) else "complete"
     for path in baselines or []:  # SAC runs are concatenated, the last oracle (and its references) wins
         base = json.loads(path.read_text())
         state["sac"] = [*state["sac"], *base["sac"]]
