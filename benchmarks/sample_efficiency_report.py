@@ -328,12 +328,12 @@ def write(state: dict[str, Any], stem: Path) -> None:
             f"VIBMetaSAC on held-out {state['env']} tasks (seeds {state['seeds']})",
         )
     if state["sac"]:
-        several = len(sac_learning_rates(state)) > 1
+        rates = sac_learning_rates(state)
+        several = len(rates) > 1
         label = lambda r: f"SAC, task {r['task_id']}" + (f", lr {_lr(state, r):g}" if several else "")  # noqa: E731
         done = [r for r in state["sac"] if r["curve"]]
         runs = {label(r): (np.array([c[0] for c in r["curve"]]), np.array([c[1] for c in r["curve"]])) for r in done}
         task_ids = sorted({r["task_id"] for r in done})
-        rates = sorted({_lr(state, r) for r in done})
         style = lambda r: ("-", "--", ":")[rates.index(_lr(state, r)) % 3]  # noqa: E731
         styles = {label(r): (task_ids.index(r["task_id"]), style(r)) for r in done}
         sac_lines = {}
@@ -358,8 +358,6 @@ def merge(paths: list[Path], baselines: list[Path] | None) -> dict[str, Any]:
     for other in states[1:]:
         state["vib"].update(other["vib"])
     state["seeds"] = sorted(int(s) for s in state["vib"])
-    # of several SAC runs on one task with one learning rate, keep the longest
-    longest: dict[tuple[int, float], dict[str, Any]] = {}
     for path_state in states[1:]:
         state["sac"] += path_state["sac"]
     state["command"] = "` and `".join(s["command"] for s in states)
@@ -373,6 +371,7 @@ def merge(paths: list[Path], baselines: list[Path] | None) -> dict[str, Any]:
         state["command"] += f"` and `{base['command']}"
         budgets = {k: v for k, v in base["config"].items() if k.startswith(("sac", "oracle", "eval"))}
         state.setdefault("baseline_budgets", []).append(budgets)
+    longest: dict[tuple[int, float], dict[str, Any]] = {}  # of several runs on one (task, lr), the longest
     for run in state["sac"]:
         key = (run["task_id"], _lr(state, run))
         if key not in longest or run["env_steps"] > longest[key]["env_steps"]:

@@ -11,7 +11,7 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
+from sb3_vib.vec_env import MultiTaskVecEnv, context_width, find_multitask_wrapper, stack_context
 
 if TYPE_CHECKING:
     from sb3_vib.vib_meta_sac import VIBMetaSAC
@@ -309,11 +309,6 @@ class _Options:
     infer: bool
 
 
-def stack_context(rows: list[np.ndarray], width: int) -> np.ndarray:
-    """Context rows ``[s, a, r, s']`` as one ``(n, width)`` array; ``(0, width)`` for none (the prior)."""
-    return np.stack(rows) if rows else np.zeros((0, width), dtype=np.float32)
-
-
 @th.no_grad()
 def posterior(model: VIBMetaSAC, contexts: Sequence[np.ndarray]) -> tuple[th.Tensor, th.Tensor]:
     """Posterior mean and variance of each context (rows ``[s, a, r, s']``), one row per context; an empty
@@ -338,7 +333,7 @@ def _adapt_on_tasks(
     env.set_task_ids(np.resize(chunk, n_envs))  # also clears the wrapper's recorded context
     policy = model.policy
     policy.reset_latent(n_envs)
-    width = 2 * env.obs_dim + env.action_dim + 1
+    width = context_width(env.obs_dim, env.action_dim)
     contexts: list[list[np.ndarray]] = [[] for _ in range(n_envs)]
     returns, lengths = np.zeros((n, n_episodes)), np.zeros((n, n_episodes), dtype=np.int64)
 

@@ -7,8 +7,8 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, unwrap_vec_normalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from sb3_vib.evaluation import stack_context, task_label
-from sb3_vib.vec_env import MultiTaskVecEnv, find_multitask_wrapper
+from sb3_vib.evaluation import task_label
+from sb3_vib.vec_env import MultiTaskVecEnv, context_width, find_multitask_wrapper, stack_context
 from sb3_vib.vib_meta_sac import VIBMetaSAC
 
 
@@ -150,8 +150,7 @@ class HeldOutTaskVecEnv(VecEnvWrapper):
 
     def _context(self, env_idx: int) -> np.ndarray:
         assert self.task_env is not None
-        width = 2 * self.task_env.obs_dim + self.task_env.action_dim + 1
-        return stack_context(self._contexts[env_idx], width)
+        return stack_context(self._contexts[env_idx], context_width(self.task_env.obs_dim, self.task_env.action_dim))
 
     def _print_episode_start(self) -> None:
         task_id, n = self._task_of(0), len(self._contexts[0])

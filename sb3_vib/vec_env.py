@@ -17,6 +17,11 @@ def context_width(obs_dim: int, action_dim: int) -> int:
     return 2 * obs_dim + action_dim + 1
 
 
+def stack_context(rows: list[np.ndarray], width: int) -> np.ndarray:
+    """Context rows ``[s, a, r, s']`` as one float32 ``(n, width)`` array; ``(0, width)`` for none (the prior)."""
+    return np.stack(rows).astype(np.float32) if rows else np.zeros((0, width), dtype=np.float32)
+
+
 class MultiTaskVecEnv(VecEnvWrapper):
     """Give every sub-env of ``venv`` a task of its family, and record what each sub-env saw on its task.
 
@@ -106,10 +111,7 @@ class MultiTaskVecEnv(VecEnvWrapper):
         """
         if env_idx is None:
             return [self.get_context(i) for i in range(self.num_envs)]  # type: ignore[misc]
-        rows = self._contexts[env_idx]
-        if not rows:
-            return np.zeros((0, context_width(self.obs_dim, self.action_dim)), dtype=np.float32)
-        return np.stack(rows).astype(np.float32)
+        return stack_context(self._contexts[env_idx], context_width(self.obs_dim, self.action_dim))
 
     def clear_context(self, env_idx: int | None = None) -> None:
         for i in range(self.num_envs) if env_idx is None else [env_idx]:
