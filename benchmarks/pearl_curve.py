@@ -13,8 +13,11 @@ its budget keeps what it measured) one JSON in the shape that ``benchmarks/table
 
     python benchmarks/pearl_curve.py --env HalfCheetahVel-v0 --seed 0 --budget-minutes 80
 
-The config is the sample-efficiency benchmark's (``benchmarks/sample_efficiency.py``: PEARL's cheetah-vel
-schedule scaled to 2 CPU cores, 0.4 updates per env step as PEARL's); ``--gradient-steps`` changes the updates.
+The config is the family's in ``benchmarks/meta_configs.py`` (PEARL's config for the closest PEARL task, scaled
+to one CPU core; the sample-efficiency benchmark runs the same); ``--gradient-steps`` changes the updates per
+iteration and ``--meta-kwargs`` any other VIBMetaSAC argument (both are recorded in the JSON's ``config``). What a
+family costs per env step and per update here, and the budgets that follow, are in
+``benchmarks/results/table3_notes.md``.
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sample_efficiency import CONFIGS, machine
+from meta_configs import META_CONFIGS, meta_config
+from sample_efficiency import machine
 
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import VIBMetaSAC
@@ -57,9 +61,12 @@ def eval_schedule(first: int, budget: int, every: int) -> list[int]:
 class CurveCallback(BaseCallback):
     """Meta-tests at the scheduled env steps (both protocols), writes the run's JSON, stops at the deadline."""
 
-    def __init__(self, meta_eval: MetaEvalCallback, schedule: list[int], deadline: float, record: dict[str, Any]):
+    def __init__(
+        self, meta_eval: MetaEvalCallback, schedule: list[int], deadline: float, record: dict[str, Any], path: Path
+    ):
         super().__init__()
         self.meta_eval, self.schedule, self.deadline, self.record = meta_eval, list(schedule), deadline, record
+        self.path = path
         self.start = time.time()
 
     def _init_callback(self) -> None:
@@ -91,29 +98,35 @@ class CurveCallback(BaseCallback):
                 "algorithm2_curve_ci95": algorithm2.curve_ci95.tolist(),
             }
         )
-        write(self.record)
+        write(self.record, self.path)
 
 
-def write(record: dict[str, Any]) -> Path:
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / f"{family(record['env_id'])}_VIBMetaSAC_seed{record['seed']}.json"
+def run_path(runs_dir: Path, env_id: str, seed: int) -> Path:
+    return runs_dir / f"{family(env_id)}_VIBMetaSAC_seed{seed}.json"
+
+
+def write(record: dict[str, Any], path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=1))
     return path
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="HalfCheetahVel-v0", choices=sorted(CONFIGS))
+    parser.add_argument("--env", default="HalfCheetahVel-v0", choices=sorted(META_CONFIGS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--budget-minutes", type=float, default=80.0, help="wall-clock budget of the training")
     parser.add_argument("--env-steps", type=int, default=500_000, help="env-step budget")
     parser.add_argument("--eval-every", type=int, default=40_000, help="env steps between meta-tests")
     parser.add_argument("--gradient-steps", type=int, default=None, help="updates per iteration (config's)")
+    parser.add_argument("--meta-kwargs", type=json.loads, default={}, help="JSON overrides of VIBMetaSAC kwargs")
     parser.add_argument("--models", type=Path, default=Path("pearl_curve_models"), help="folder for the final .zip")
-    args = parser.parse_args()
+    parser.add_argument("--runs-dir", type=Path, default=RESULTS, help="folder of the run JSON")
+    args = parser.parse_args(argv)
     th.set_num_threads(1)
-    cfg = copy.deepcopy(CONFIGS[args.env])
+    cfg = meta_config(args.env)
     kwargs = cfg["meta_kwargs"]
+    kwargs.update(args.meta_kwargs)
     if args.gradient_steps is not None:
         kwargs["gradient_steps"] = args.gradient_steps
     env = make_vec_env(args.env, n_envs=cfg["n_envs"], seed=args.seed)
@@ -123,10 +136,10 @@ def main() -> None:
         "method": "VIBMetaSAC",
         "env_id": args.env,
         "seed": args.seed,
-        "config": {**kwargs, "n_envs": cfg["n_envs"]},
+        "config": {**kwargs, "n_envs": cfg["n_envs"], "n_eval_envs": cfg["n_eval_envs"]},
         "protocol": "return: PEARL's (mean over test tasks of episode 3 after 2 exploration episodes on the prior); "
         "algorithm2_return: the paper's Algorithm 2 (episode 3, z re-inferred after every episode)",
-        "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
+        "command": "python benchmarks/pearl_curve.py " + shlex.join(sys.argv[1:] if argv is None else argv),
         "machine": machine(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "commit": commit,
@@ -135,19 +148,24 @@ def main() -> None:
         "curve": [],
     }
     meta_eval = MetaEvalCallback(
-        eval_freq=0, n_episodes=3, n_exploration_episodes=(2, 1), seed=1000 + args.seed, n_eval_envs=5, verbose=1
+        eval_freq=0,
+        n_episodes=3,
+        n_exploration_episodes=(2, 1),
+        seed=1000 + args.seed,
+        n_eval_envs=cfg["n_eval_envs"],
+        verbose=1,
     )
     first = kwargs["initial_steps_per_task"] * model.n_train_tasks
-    callback = CurveCallback(
-        meta_eval, eval_schedule(first, args.env_steps, args.eval_every), time.time() + 60 * args.budget_minutes, record
-    )
+    path = run_path(args.runs_dir, args.env, args.seed)
+    schedule = eval_schedule(first, args.env_steps, args.eval_every)
+    callback = CurveCallback(meta_eval, schedule, time.time() + 60 * args.budget_minutes, record, path)
     model.learn(args.env_steps, callback=callback)
     callback.add_point()  # the final model
     record["train"] = {"env_steps": int(model.num_timesteps), "updates": int(model._n_updates)}
     record["complete"] = model.num_timesteps >= args.env_steps
     args.models.mkdir(parents=True, exist_ok=True)
     model.save(args.models / f"vibmeta_{args.env}_seed{args.seed}.zip")  # for sample_efficiency.py --reevaluate
-    print(f"wrote {write(record)}")
+    print(f"wrote {write(record, path)}")
 
 
 if __name__ == "__main__":

@@ -47,28 +47,17 @@ from stable_baselines3.common.env_util import make_vec_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import sample_efficiency_report as report
+from meta_configs import meta_config
 
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import MultiTaskVecEnv, VIBMetaSAC, evaluate_adaptation
-from sb3_vib.envs.presets import HALFCHEETAHVEL_CPU, get_preset, pointgoal_cpu_kwargs
+from sb3_vib.envs.presets import get_preset
 
-# what make demo and the learning test run, with 4x their updates (42.4k in 50k env steps): the committed results
-POINT_KWARGS: dict[str, Any] = {**pointgoal_cpu_kwargs(), "gradient_steps": 800}
-
-
-def _cheetah_kwargs() -> dict[str, Any]:
-    kwargs = get_preset("HalfCheetahVel-v0")
-    kwargs.pop("n_timesteps")
-    # PEARL's cheetah-vel schedule, scaled down to fit 2 CPU cores (see the results file)
-    kwargs.update(copy.deepcopy(HALFCHEETAHVEL_CPU))
-    return kwargs
-
-
+# the from-scratch comparison's settings, on top of the family's meta-training config (meta_configs.py)
 CONFIGS: dict[str, dict[str, Any]] = {
     "PointGoal-v0": dict(
-        meta_kwargs=POINT_KWARGS,
+        **meta_config("PointGoal-v0"),
         meta_steps=50_000,
-        n_envs=10,
         episodes=3,
         sac_steps=20_000,
         sac_tasks=3,
@@ -77,9 +66,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
         sac_learning_rate=1e-3,
     ),
     "HalfCheetahVel-v0": dict(
-        meta_kwargs=_cheetah_kwargs(),
+        **meta_config("HalfCheetahVel-v0"),
         meta_steps=200_000,
-        n_envs=5,
         episodes=3,
         sac_steps=50_000,
         sac_tasks=3,

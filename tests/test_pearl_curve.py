@@ -1,0 +1,86 @@
+"""The Table 3 meta-training configs (benchmarks/meta_configs.py) and the curve script that runs them."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_vib import MultiTaskVecEnv
+from sb3_vib.envs.presets import get_preset
+
+NEW_FAMILIES = ["Walker2dVel-v0", "AntFwdBack-v0", "Walker2dParams-v0", "AntParams-v0", "HumanoidDir-v0"]
+# one short iteration: 30-step episodes (30 x 10 >= the largest context batch, 256), 2 updates
+TINY_SCHEDULE = {
+    "max_episode_steps": 30,
+    "initial_steps_per_task": 30,
+    "prior_steps": 30,
+    "posterior_steps": 30,
+    "gradient_steps": 2,
+}
+
+
+def _benchmark(name: str) -> ModuleType:
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    return importlib.import_module(name)
+
+
+def _updates_per_env_step(kwargs: dict) -> float:
+    steps = kwargs["prior_steps"] + kwargs.get("posterior_context_steps", 0) + kwargs["posterior_steps"]
+    return kwargs["gradient_steps"] / (kwargs["tasks_per_iteration"] * steps)
+
+
+@pytest.mark.parametrize("env_id", ["HalfCheetahVel-v0", *NEW_FAMILIES])
+def test_config_keeps_pearls_task_split_context_and_updates_per_env_step(env_id):
+    kwargs = _benchmark("meta_configs").meta_config(env_id)["meta_kwargs"]
+    pearl = get_preset(env_id)
+    for key in ("n_train_tasks", "use_next_obs_in_context", "reward_scale", "kl_weight", "tasks_per_iteration"):
+        assert kwargs[key] == pearl[key], key
+    assert kwargs["meta_batch_size"] <= kwargs["n_train_tasks"]
+    # Walker2dVel takes cheetah-vel's schedule (PEARL has no walker-vel; the preset borrows walker-rand-params')
+    reference = get_preset("HalfCheetahVel-v0") if env_id == "Walker2dVel-v0" else pearl
+    assert _updates_per_env_step(kwargs) == pytest.approx(_updates_per_env_step(reference))
+    assert kwargs["context_batch_size"] == reference["context_batch_size"]
+
+
+def test_antfwdback_trains_on_both_directions_and_tests_each_four_times():
+    cfg = _benchmark("meta_configs").meta_config("AntFwdBack-v0")
+    kwargs = cfg["meta_kwargs"]
+    env = MultiTaskVecEnv(make_vec_env("AntFwdBack-v0"), kwargs["n_train_tasks"], kwargs["n_test_tasks"], 0)
+    assert [t["direction"] for t in env.train_tasks] == [1.0, -1.0]
+    assert sorted(t["direction"] for t in env.test_tasks) == [-1.0] * 4 + [1.0] * 4
+    assert cfg["n_eval_envs"] == len(env.test_tasks)  # one meta-test chunk, no idle sub-env
+
+
+def test_unknown_family_names_those_with_a_config():
+    with pytest.raises(KeyError, match=r"configs exist for .*AntFwdBack-v0"):
+        _benchmark("meta_configs").meta_config("AntGoal-v0")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", NEW_FAMILIES)
+def test_pearl_curve_runs_an_iteration_of_the_family_config(env_id, tmp_path):
+    """Builds the config's model (its nets, batches, split, buffer), collects, trains and meta-tests."""
+    pearl_curve = _benchmark("pearl_curve")
+    kwargs = _benchmark("meta_configs").meta_config(env_id)["meta_kwargs"]
+    first = kwargs["n_train_tasks"] * TINY_SCHEDULE["initial_steps_per_task"]
+    budget = first + kwargs["tasks_per_iteration"] * 60  # the initial collection and one iteration
+    overrides = {**TINY_SCHEDULE, "n_test_tasks": min(kwargs["n_test_tasks"], 8)}
+    argv = ["--env", env_id, "--env-steps", str(budget), "--eval-every", "10000", "--budget-minutes", "5"]
+    argv += ["--meta-kwargs", json.dumps(overrides), "--runs-dir", str(tmp_path), "--models", str(tmp_path)]
+    pearl_curve.main(argv)
+    record = json.loads(next(tmp_path.glob("*_VIBMetaSAC_seed0.json")).read_text())
+    assert record["env_id"] == env_id and record["complete"]
+    assert record["config"]["policy_kwargs"] == kwargs["policy_kwargs"]
+    assert record["config"]["meta_batch_size"] == kwargs["meta_batch_size"]
+    assert record["train"]["updates"] >= 2 and record["train"]["env_steps"] >= budget
+    steps = [p["env_steps"] for p in record["curve"]]
+    assert steps[0] >= first and steps[-1] == record["train"]["env_steps"]
+    assert all(np.isfinite([p["return"], p["algorithm2_return"]]).all() for p in record["curve"])
+    assert (tmp_path / f"vibmeta_{env_id}_seed0.zip").exists()
