@@ -288,3 +288,32 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     assert merged["Y-v0"] == {"kept": 2} and merged["X-v0"]["VIBMetaSAC"] == {"kept": 1}
     assert merged["X-v0"]["MAML-TRPO"]["asymptotic_return"] == -15
     assert "times_vs_MAML-TRPO" not in merged["X-v0"] and merged["X-v0"]["times_vs_ProMP"] == 3
+
+
+def test_report_writes_a_row_and_a_figure_for_a_family_with_vibmetasac_runs_only(tmp_path, monkeypatch):
+    """Partial data: a finished seed beside one still running (a shorter curve), and a family with one point."""
+    import json
+    import sys
+
+    report = _report()
+    runs_dir, out = tmp_path / "runs", tmp_path / "out"
+    runs_dir.mkdir()
+    meta = {"command": "python benchmarks/pearl_curve.py", "machine": "test", "date": "today", "commit": "abc"}
+    runs = {
+        "Walker2dVel_VIBMetaSAC_seed0.json": _run("VIBMetaSAC", [800, 10800, 40800], [-300, -200, -100], seed=0),
+        "Walker2dVel_VIBMetaSAC_seed1.json": _run("VIBMetaSAC", [800, 10800], [-280, -220], seed=1),
+        "AntFwdBack_VIBMetaSAC_seed0.json": _run("VIBMetaSAC", [800], [-50], seed=0),
+    }
+    for name, run in runs.items():
+        run.update(meta, env_id=name.split("_")[0] + "-v0", complete=False)
+        (runs_dir / name).write_text(json.dumps(run))
+    monkeypatch.setattr(sys, "argv", ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out)])
+    report.main()
+    table = (out / "table3.md").read_text()
+    assert "| Walker2dVel-v0 | VIBMetaSAC | 2 | 10,800 |" in table  # the steps both seeds reached
+    assert "| AntFwdBack-v0 | VIBMetaSAC | 1 | 800 |" in table
+    assert "| HumanoidDir-v0 | no runs yet |" in table
+    assert (out / "table3_Walker2dVel.png").stat().st_size > 0 and (out / "table3_AntFwdBack.png").exists()
+    assert not (out / "summary.json").exists()  # no baseline: nothing of this script's to merge
+    curve = report.family_results({"VIBMetaSAC": [runs["Walker2dVel_VIBMetaSAC_seed0.json"]]})
+    assert curve["ratios"] == {} and curve["methods"]["VIBMetaSAC"]["curve"][-1]["return"] == -100
