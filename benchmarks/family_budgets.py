@@ -175,9 +175,9 @@ def section(data: dict[str, Any], env_steps: int, reference: Path) -> str:
     lines = [
         SECTION,
         "",
-        f"Command: `{data['command']}`; {data['date']}; {data['machine']}; load average {data['load']} at the "
-        "start (two meta-training runs on both cores); CPU time, 1 torch thread, `nice -n 10`. The measurements are "
-        f"in `{JSON.name}`.",
+        f"Command: `{data['command']}`; {data['date']}; {data['machine']}; load average {data['load']} when it "
+        "started; CPU time, 1 torch thread, `nice -n 10`. The measurements are in "
+        f"`{JSON.name}`.",
         "",
         __doc__.split("in one process with 1 torch thread,", 1)[1].split("From those:", 1)[0].strip(),
         f"{data['updates']} timed updates per family.",
@@ -232,7 +232,7 @@ def main() -> None:
             "command": "python " + " ".join(sys.argv),
             "date": f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC",
             "machine": machine(),
-            "load": ", ".join(f"{x:.2f}" for x in os.getloadavg()),
+            "load": ", ".join(f"{x:.2f}" for x in os.getloadavg()) + " (1, 5, 15 min)",
             "updates": args.updates,
             "rows": [],
         }
