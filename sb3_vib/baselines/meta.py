@@ -107,6 +107,28 @@ class MetaPolicyGradient:
     def outer_update(self, batch: MetaBatch) -> dict[str, float]:
         raise NotImplementedError
 
+    def state_dict(self) -> dict[str, Any]:
+        """What meta-training continues from: the meta-parameters, the counters and every random state it draws
+        from (task draws, the sampler's, torch's global generator); plain tensors, dicts and numbers, so that
+        ``torch.load(..., weights_only=True)`` reads it back. Subclasses add their optimiser's state."""
+        return {
+            "policy": self.policy.state_dict(),
+            "iterations": self.iterations,
+            "meta_train_env_steps": self.meta_train_env_steps,
+            "task_draws": self.rng.bit_generator.state,
+            "sampler": self.sampler.rng_state(),
+            "torch": torch.get_rng_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state_dict` of a learner built with the same sampler config and hyperparameters."""
+        self.policy.load_state_dict(state["policy"])
+        self.iterations = int(state["iterations"])
+        self.meta_train_env_steps = int(state["meta_train_env_steps"])
+        self.rng.bit_generator.state = state["task_draws"]
+        self.sampler.set_rng_state(state["sampler"])
+        torch.set_rng_state(state["torch"])
+
 
 def post_update_log_ratio(
     policy: GaussianMLPPolicy, adapted: list[Params], post: list[TaskBatch]

@@ -53,6 +53,13 @@ class ProMP(MetaPolicyGradient):
         self.inner_kl_penalty = inner_kl_penalty
         self.optimizer = torch.optim.Adam(self.policy.parameters(), lr=learning_rate)
 
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.optimizer.load_state_dict(state["optimizer"])
+
     def objective(self, batch: MetaBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(``J_ProMP(theta)`` to maximise, the mean pre-update KL), both differentiable in ``theta``."""
         adapted = self.adapt(batch.pre)

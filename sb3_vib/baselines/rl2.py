@@ -61,6 +61,15 @@ class RL2TrialEnv(gym.Wrapper):
         self.episode_index = 0
         self.episode_returns: list[float] = []
 
+    def rng_state(self) -> dict[str, Any]:
+        """The task draws' generator and the wrapped env's reset generator (what a resumed run continues)."""
+        return {"trials": self.rng.bit_generator.state, "env": self.env.unwrapped.np_random.bit_generator.state}
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`rng_state`; the next ``reset()`` without a seed draws what this env's would have."""
+        self.rng.bit_generator.state = state["trials"]
+        self.env.unwrapped.np_random.bit_generator.state = state["env"]
+
     def _augment(self, obs: np.ndarray, action: np.ndarray, reward: float, done: bool) -> np.ndarray:
         extra = np.concatenate([np.asarray(action, np.float32).ravel(), [reward, float(done)]])
         return np.concatenate([np.asarray(obs, np.float32).ravel(), extra]).astype(np.float32)

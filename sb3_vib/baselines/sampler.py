@@ -15,6 +15,7 @@ sample processor.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -130,7 +131,8 @@ class TaskSampler:
         if not self.horizon:
             raise ValueError(f"{env_id} has no TimeLimit; register it with max_episode_steps so episodes end.")
         self.env = MultiTaskVecEnv(venv, n_train_tasks=n_train_tasks, n_test_tasks=n_test_tasks, task_seed=task_seed)
-        self.env.seed(seed)
+        self._venv = venv
+        self._pending_seed: int | None = seed  # given to the sub-envs at the first reset (as VecEnv.seed does)
         self.generator = torch.Generator().manual_seed(seed)
         self.action_low, self.action_high = venv.action_space.low, venv.action_space.high
         self.total_env_steps = 0
@@ -158,11 +160,39 @@ class TaskSampler:
             out += self._sample_chunk(policy, chunk, chunk_params)
         return out
 
+    def rng_state(self) -> dict[str, Any]:
+        """Everything random the sampler draws from: the action noise and every sub-env's reset generator.
+
+        Every sample starts with a reset of all sub-envs, so with this state (and ``total_env_steps``) a new
+        sampler of the same config continues the episodes this one would have sampled next."""
+        return {
+            "pending_seed": self._pending_seed,
+            "action_noise": self.generator.get_state(),
+            "sub_envs": [env.unwrapped.np_random.bit_generator.state for env in self._venv.envs],
+            "total_env_steps": self.total_env_steps,
+        }
+
+    def set_rng_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`rng_state` returned (from a sampler of the same env and number of sub-envs)."""
+        if len(state["sub_envs"]) != len(self._venv.envs):
+            raise ValueError(
+                f"The state holds {len(state['sub_envs'])} sub-envs, this sampler has {len(self._venv.envs)}: "
+                "restore it into a sampler with the same tasks_per_batch and episodes_per_task."
+            )
+        self._pending_seed = state["pending_seed"]
+        self.generator.set_state(state["action_noise"])
+        for env, env_state in zip(self._venv.envs, state["sub_envs"], strict=True):
+            env.unwrapped.np_random.bit_generator.state = env_state
+        self.total_env_steps = int(state["total_env_steps"])
+
     def _sample_chunk(self, policy: GaussianMLPPolicy, task_ids: np.ndarray, params: list[Params] | None):
         n_tasks, per_task = len(task_ids), self.episodes_per_task
         padded = np.resize(task_ids, self.tasks_per_batch)  # idle slots repeat tasks; their episodes are dropped
         self.env.set_task_ids(np.repeat(padded, per_task))
         act = self._batched_actor(policy, params, n_tasks)
+        if self._pending_seed is not None:
+            self.env.seed(self._pending_seed)
+            self._pending_seed = None
         obs = np.asarray(self.env.reset(), dtype=np.float32)
         steps = self.horizon
         n_envs = self.env.num_envs
