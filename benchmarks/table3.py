@@ -17,10 +17,6 @@ episode. The paper's budget (ProMP's run scripts: meta-batch 40, 20 episodes per
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
-import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,64 +29,20 @@ import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib.baselines import MAMLTRPO, ProMP, TaskSampler
 
 sys.path.insert(0, str(Path(__file__).parent))
-from sample_efficiency import machine
+from table3_record import (
+    RunRecord,
+    checkpoint_path,
+    numpy_global_state,
+    run_path,
+    segment_settings,
+    set_numpy_global_state,
+    snapshot,
+)
 
 RUNS_DIR = Path(__file__).parent / "results" / "table3_runs"
 METHODS = ("MAML-TRPO", "ProMP", "RL2")
 # What ProMP's run scripts use (their horizon is 100; ours is the family's TimeLimit, 200 on the MuJoCo families).
 PAPER = {"meta_batch": 40, "episodes_per_task": 20, "iterations": 1001}
-
-
-def run_path(env_id: str, method: str, seed: int, runs_dir: Path = RUNS_DIR) -> Path:
-    return runs_dir / f"{env_id.removesuffix('-v0')}_{method}_seed{seed}.json"
-
-
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "sb3_vib"], capture_output=True, text=True).stdout
-        return out + ("-dirty" if dirty.strip() else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def run_metadata() -> dict[str, str]:
-    """The command, machine, date (UTC) and git commit that every result file records."""
-    return {
-        "command": "python " + " ".join(sys.argv),
-        "machine": machine(),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "commit": git_commit(),
-        "load_average_1_5_15_min": [round(x, 2) for x in os.getloadavg()],  # other jobs on the machine
-    }
-
-
-class RunRecord:
-    """The run's JSON, rewritten after every meta-test point.
-
-    :param path: where the JSON goes
-    :param header: method, env id, seed and config
-    """
-
-    def __init__(self, path: Path, header: dict[str, Any]):
-        self.path = path
-        self.start = time.time()
-        self.data = {
-            **header,
-            **run_metadata(),
-            "complete": False,
-            "curve": [],
-        }
-
-    def add(self, point: dict[str, Any]) -> None:
-        self.data["curve"].append(point)
-        print(json.dumps(point), flush=True)
-        self.write()
-
-    def write(self, complete: bool = False) -> None:
-        self.data["complete"] = complete
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.path.write_text(json.dumps(self.data, indent=1) + "\n")
 
 
 def make_baseline(args: argparse.Namespace) -> MAMLTRPO | ProMP:
@@ -99,12 +51,20 @@ def make_baseline(args: argparse.Namespace) -> MAMLTRPO | ProMP:
     return cls(sampler, seed=args.seed)
 
 
-def run_meta_pg(args: argparse.Namespace, record: RunRecord, deadline: float) -> bool:
-    """Meta-train MAML-TRPO or ProMP until the budget or ``--max-env-steps``; True if the steps were reached."""
+def run_meta_pg(args: argparse.Namespace, record: RunRecord, state: dict[str, Any] | None, deadline: float) -> None:
+    """Meta-train MAML-TRPO or ProMP from ``state`` (None: from scratch) until the budget, ``--max-env-steps`` or
+    ``--max-iterations``, checkpointing at every meta-test and at the end."""
     algo = make_baseline(args)
-    next_eval, iter_time, eval_time = args.first_eval, 0.0, 0.0
-    while algo.meta_train_env_steps < args.max_env_steps:
+    next_eval = args.first_eval
+    if state is not None:
+        algo.load_state_dict(state["learner"])
+        set_numpy_global_state(state["numpy_global"])
+        next_eval = state["next_eval"]
+    record.start_segment(algo.meta_train_env_steps, algo.iterations, segment_settings(args))
+    iter_time, eval_time = 0.0, 0.0
+    while (stopped_by := _stop_reason(args, algo)) is None:
         if time.time() + iter_time + eval_time > deadline:
+            stopped_by = "budget"
             break
         start = time.time()
         info = algo.train_iteration()
@@ -112,14 +72,32 @@ def run_meta_pg(args: argparse.Namespace, record: RunRecord, deadline: float) ->
         if algo.meta_train_env_steps >= next_eval:
             eval_time = _evaluate(algo, record, info, iter_time)
             next_eval = max(next_eval * args.eval_factor, algo.meta_train_env_steps + 1)
-    reached = algo.meta_train_env_steps >= args.max_env_steps
+            record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
+    # the state before the segment's closing meta-test: a resumed run continues as if that test had not run
+    final = snapshot(_run_state(algo, next_eval))
     curve = record.data["curve"]
     if algo.iterations and (not curve or curve[-1]["env_steps"] < algo.meta_train_env_steps):
-        _evaluate(algo, record, {}, iter_time)
-    return reached
+        _evaluate(algo, record, {}, iter_time, segment_end=True)
+    reached = algo.meta_train_env_steps >= args.max_env_steps
+    record.save(final, algo.meta_train_env_steps, algo.iterations, complete=reached, stopped_by=stopped_by)
 
 
-def _evaluate(algo: MAMLTRPO | ProMP, record: RunRecord, info: dict[str, float], iter_time: float) -> float:
+def _stop_reason(args: argparse.Namespace, algo: MAMLTRPO | ProMP) -> str | None:
+    if algo.meta_train_env_steps >= args.max_env_steps:
+        return "max_env_steps"
+    if args.max_iterations is not None and algo.iterations >= args.max_iterations:
+        return "max_iterations"
+    return None
+
+
+def _run_state(algo: MAMLTRPO | ProMP, next_eval: float) -> dict[str, Any]:
+    """The learner's state, the meta-test schedule and numpy's global generator."""
+    return {"learner": algo.state_dict(), "next_eval": next_eval, "numpy_global": numpy_global_state()}
+
+
+def _evaluate(
+    algo: MAMLTRPO | ProMP, record: RunRecord, info: dict[str, float], iter_time: float, segment_end: bool = False
+) -> float:
     start = time.time()
     test = algo.meta_test()
     point = {
@@ -128,16 +106,22 @@ def _evaluate(algo: MAMLTRPO | ProMP, record: RunRecord, info: dict[str, float],
         "pre_update_return": test["pre_update_return"],
         "iterations": algo.iterations,
         "train_post_update_return": info.get("post_return"),
-        "wall_s": round(time.time() - record.start, 1),
+        "wall_s": record.wall_s(),
         "iteration_s": round(iter_time, 2),
     }
+    if segment_end:
+        point["segment_end"] = True  # off the schedule: measured because this segment stopped here
     record.add(point)
     return time.time() - start
 
 
 def config_of(args: argparse.Namespace) -> dict[str, Any]:
     config = {k: v for k, v in vars(args).items() if k not in ("runs_dir",)}
-    if args.method != "RL2":
+    if args.method == "RL2":
+        from table3_rl2 import rl2_config
+
+        config["rl2"] = rl2_config(args)
+    else:
         config["paper"] = PAPER
         config["steps_per_iteration_vs_paper"] = (args.meta_batch * args.episodes_per_task) / (
             PAPER["meta_batch"] * PAPER["episodes_per_task"]
@@ -145,33 +129,43 @@ def config_of(args: argparse.Namespace) -> dict[str, Any]:
     return config
 
 
-def main() -> None:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--method", required=True, choices=METHODS)
     parser.add_argument("--env", default="HalfCheetahVel-v0")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--budget-minutes", type=float, required=True, help="wall-clock budget of the whole run")
+    parser.add_argument("--budget-minutes", type=float, required=True, help="wall-clock budget of this segment")
     parser.add_argument("--max-env-steps", type=int, default=320_000_000, help="meta-train env steps at most")
+    parser.add_argument("--max-iterations", type=int, help="MAML-TRPO / ProMP: meta-iterations of the run at most")
+    parser.add_argument("--resume", action="store_true", help="continue the run from its checkpoint (if it has one)")
     parser.add_argument("--meta-batch", type=int, default=20, help="tasks per meta-iteration (paper: 40)")
     parser.add_argument("--episodes-per-task", type=int, default=10, help="episodes per task (paper: 20)")
     parser.add_argument("--first-eval", type=int, default=1, help="first meta-test after this many env steps")
     parser.add_argument("--eval-factor", type=float, default=1.4, help="meta-test when steps grow by this factor")
     parser.add_argument("--rl2-episodes-per-trial", type=int, default=2, help="RL2: episodes of one task a trial")
     parser.add_argument("--runs-dir", type=Path, default=RUNS_DIR)
-    args = parser.parse_args()
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
     torch.set_num_threads(1)
     np.random.seed(args.seed)
     deadline = time.time() + 60 * args.budget_minutes
     header = {"method": args.method, "env_id": args.env, "seed": args.seed, "config": config_of(args)}
-    record = RunRecord(run_path(args.env, args.method, args.seed, args.runs_dir), header)
+    paths = (
+        run_path(args.env, args.method, args.seed, args.runs_dir),
+        checkpoint_path(args.env, args.method, args.seed, args.runs_dir),
+    )
+    command = None if argv is None else " ".join(["python", __file__, *argv])
+    record, state = RunRecord.open(*paths, header, resume=args.resume, command=command)
     if args.method == "RL2":
         from table3_rl2 import run_rl2
 
-        reached = run_rl2(args, record, deadline)
+        run_rl2(args, record, state, deadline)
     else:
-        reached = run_meta_pg(args, record, deadline)
-    record.write(complete=reached)
-    print(f"wrote {record.path} (complete={reached})")
+        run_meta_pg(args, record, state, deadline)
+    print(f"wrote {record.path} and {record.checkpoint} (complete={record.data['complete']})")
 
 
 if __name__ == "__main__":

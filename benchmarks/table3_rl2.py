@@ -12,11 +12,14 @@ import argparse
 import time
 from typing import Any
 
+import gymnasium as gym
+import torch
 from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
+from table3_record import RunRecord, numpy_global_state, segment_settings, set_numpy_global_state
 
-from sb3_vib.baselines.rl2 import evaluate_rl2, make_trial_env, task_split
+from sb3_vib.baselines.rl2 import RL2TrialEnv, evaluate_rl2, make_trial_env, task_split
 
 RL2_N_ENVS = 8
 RL2_KWARGS: dict[str, Any] = {
@@ -40,21 +43,32 @@ class _StopAt(BaseCallback):
         return time.time() < self.deadline
 
 
-def run_rl2(args: argparse.Namespace, record: Any, deadline: float) -> bool:
-    """Meta-train RL2 until the budget or ``--max-env-steps``; True if the steps were reached."""
+def rl2_config(args: argparse.Namespace) -> dict[str, Any]:
+    """RecurrentPPO's settings of this run (part of the run's config: a resumed run must have the same)."""
+    n_steps = args.rl2_episodes_per_trial * gym.spec(args.env).max_episode_steps  # one trial per env a rollout
+    return {"n_envs": RL2_N_ENVS, "n_steps": n_steps, **RL2_KWARGS}
+
+
+def run_rl2(args: argparse.Namespace, record: RunRecord, state: dict[str, Any] | None, deadline: float) -> None:
+    """Meta-train RL2 from ``state`` (None: from scratch) until the budget or ``--max-env-steps``, checkpointing
+    after every meta-test."""
+    if args.max_iterations is not None:
+        raise SystemExit("--max-iterations counts MAML-TRPO / ProMP meta-iterations; bound RL2 by --max-env-steps.")
     train, test = task_split(args.env)
-    episodes = args.rl2_episodes_per_trial
+    episodes, config = args.rl2_episodes_per_trial, rl2_config(args)
     seeds = [args.seed + i for i in range(RL2_N_ENVS)]
     venv = DummyVecEnv([lambda s=s: make_trial_env(args.env, train, episodes, seed=s) for s in seeds])
-    horizon = venv.envs[0].env.spec.max_episode_steps
-    n_steps = episodes * horizon
-    model = RecurrentPPO(
-        "MlpLstmPolicy", venv, n_steps=n_steps, batch_size=n_steps * RL2_N_ENVS // 4, seed=args.seed, **RL2_KWARGS
+    n_steps, rollout = config["n_steps"], config["n_steps"] * RL2_N_ENVS
+    model = RecurrentPPO(  # resumed: no seed, so the envs keep the generators restored below at their next reset
+        "MlpLstmPolicy", venv, n_steps=n_steps, batch_size=rollout // 4, seed=None if state else args.seed, **RL2_KWARGS
     )
-    record.data["config"]["rl2"] = {"n_envs": RL2_N_ENVS, "n_steps": n_steps, **RL2_KWARGS}
     eval_env = make_trial_env(args.env, test, episodes, seed=args.seed)
-    rollout = n_steps * RL2_N_ENVS
-    next_eval, eval_time = max(args.first_eval, rollout), 0.0
+    next_eval = max(args.first_eval, rollout)
+    if state is not None:
+        _load_rl2_state(model, [*venv.envs, eval_env], state)
+        next_eval = state["next_eval"]
+    record.start_segment(model.num_timesteps, _rollouts(model), segment_settings(args))
+    eval_time = 0.0
     while model.num_timesteps < args.max_env_steps and time.time() + eval_time < deadline:
         target = min(-(-int(next_eval) // rollout) * rollout, args.max_env_steps)  # whole rollouts only
         model.learn(target - model.num_timesteps, callback=_StopAt(deadline - eval_time), reset_num_timesteps=False)
@@ -65,9 +79,45 @@ def run_rl2(args: argparse.Namespace, record: Any, deadline: float) -> bool:
                 "env_steps": int(model.num_timesteps),
                 "return": result.last_episode_return,
                 "first_episode_return": result.first_episode_return,
-                "wall_s": round(time.time() - record.start, 1),
+                "iterations": _rollouts(model),
+                "wall_s": record.wall_s(),
             }
         )
         eval_time = time.time() - start
         next_eval = max(next_eval * args.eval_factor, model.num_timesteps + 1)
-    return model.num_timesteps >= args.max_env_steps
+        record.save(_rl2_state(model, [*venv.envs, eval_env], next_eval), model.num_timesteps, _rollouts(model))
+    reached = model.num_timesteps >= args.max_env_steps
+    stopped_by = "max_env_steps" if reached else "budget"
+    final = _rl2_state(model, [*venv.envs, eval_env], next_eval)
+    record.save(final, model.num_timesteps, _rollouts(model), complete=reached, stopped_by=stopped_by)
+
+
+def _rollouts(model: RecurrentPPO) -> int:
+    return model._n_updates // model.n_epochs  # PPO counts one update per epoch
+
+
+def _rl2_state(model: RecurrentPPO, envs: list[RL2TrialEnv], next_eval: float) -> dict[str, Any]:
+    """RecurrentPPO's parameters, Adam's state, its counters, and the generators of the trial and meta-test envs.
+
+    Not saved: the trials under way (their MuJoCo states, the LSTM states, the last observations); a resumed run
+    starts new trials on every env, so it continues the run's statistics, not its exact episodes."""
+    return {
+        "policy": model.policy.state_dict(),
+        "optimizer": model.policy.optimizer.state_dict(),
+        "num_timesteps": model.num_timesteps,
+        "n_updates": model._n_updates,
+        "envs": [env.rng_state() for env in envs],
+        "torch": torch.get_rng_state(),
+        "numpy_global": numpy_global_state(),
+        "next_eval": next_eval,
+    }
+
+
+def _load_rl2_state(model: RecurrentPPO, envs: list[RL2TrialEnv], state: dict[str, Any]) -> None:
+    model.policy.load_state_dict(state["policy"])
+    model.policy.optimizer.load_state_dict(state["optimizer"])
+    model.num_timesteps, model._n_updates = int(state["num_timesteps"]), int(state["n_updates"])
+    for env, env_state in zip(envs, state["envs"], strict=True):
+        env.set_rng_state(env_state)
+    torch.set_rng_state(state["torch"])
+    set_numpy_global_state(state["numpy_global"])

@@ -21,7 +21,7 @@ from sb3_vib.baselines import TaskSampler
 from sb3_vib.baselines.policy import GaussianMLPPolicy
 
 sys.path.insert(0, str(Path(__file__).parent))
-from table3 import run_metadata
+from table3_record import run_metadata
 
 
 def steps_per_second(env_id: str, n_tasks: int, episodes: int) -> tuple[float, int]:

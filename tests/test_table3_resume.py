@@ -1,0 +1,142 @@
+"""benchmarks/table3.py --resume: a run split into segments is the run done in one go, and what it refuses."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+BENCHMARKS = Path(__file__).parents[1] / "benchmarks"
+
+
+def _table3():
+    sys.path.insert(0, str(BENCHMARKS))
+    return importlib.import_module("table3")
+
+
+def _run(runs_dir: Path, method: str, *extra: str) -> None:
+    tiny = ["--env", "PointGoal-v0", "--seed", "1", "--meta-batch", "2", "--episodes-per-task", "2"]
+    _table3().main(
+        [
+            "--method",
+            method,
+            *tiny,
+            "--first-eval",
+            "100",
+            "--eval-factor",
+            "2.5",
+            "--budget-minutes",
+            "30",
+            "--runs-dir",
+            str(runs_dir),
+            *extra,
+        ]
+    )
+
+
+def _outputs(runs_dir: Path, method: str) -> tuple[dict, dict]:
+    data = json.loads((runs_dir / f"PointGoal_{method}_seed1.json").read_text())
+    saved = torch.load(runs_dir / "checkpoints" / f"PointGoal_{method}_seed1.pt", weights_only=True)
+    return data, saved
+
+
+def _measured(curve: list[dict]) -> list[dict]:
+    """The curve without what depends on the clock."""
+    return [{k: v for k, v in p.items() if k not in ("wall_s", "iteration_s")} for p in curve]
+
+
+@pytest.mark.parametrize("method", ["ProMP", "MAML-TRPO"])
+def test_a_run_in_two_segments_is_the_run_in_one(tmp_path, method):
+    _run(tmp_path / "whole", method, "--max-iterations", "5")
+    _run(tmp_path / "split", method, "--max-iterations", "3")  # meta-tests at 1, 2 iterations, then one at 3
+    _run(tmp_path / "split", method, "--max-iterations", "5", "--resume")
+    whole, whole_saved = _outputs(tmp_path / "whole", method)
+    split, split_saved = _outputs(tmp_path / "split", method)
+
+    for name, tensor in whole_saved["state"]["learner"]["policy"].items():
+        assert torch.equal(tensor, split_saved["state"]["learner"]["policy"][name]), name
+    if method == "ProMP":  # Adam's moments went on from the first segment's
+        for a, b in zip(
+            whole_saved["state"]["learner"]["optimizer"]["state"].values(),
+            split_saved["state"]["learner"]["optimizer"]["state"].values(),
+            strict=True,
+        ):
+            assert torch.equal(a["exp_avg_sq"], b["exp_avg_sq"])
+    # the split run has one more point, where its first segment stopped off the meta-test schedule (1, 2, 4, 5)
+    ends = [p for p in split["curve"] if p.get("segment_end")]
+    assert [p["iterations"] for p in ends] == [3, 5]
+    assert _measured([p for p in split["curve"] if p["iterations"] != 3]) == _measured(whole["curve"])
+    assert [p["iterations"] for p in whole["curve"]] == [1, 2, 4, 5]
+
+    first, second = split["segments"]
+    assert (first["iterations_start"], first["iterations_end"], second["iterations_end"]) == (0, 3, 5)
+    assert first["env_steps_end"] == second["env_steps_start"] == split["curve"][2]["env_steps"]
+    assert second["env_steps_end"] == whole["segments"][0]["env_steps_end"] == split["curve"][-1]["env_steps"]
+    assert first["stopped_by"] == second["stopped_by"] == "max_iterations"
+    assert "--resume" in second["command"] and "--resume" not in first["command"]
+    assert split["curve"][-1]["wall_s"] >= first["wall_s"]  # the run's wall time, over both segments
+    assert split_saved["record"] == split  # the checkpoint holds the record it wrote
+
+
+def test_resume_refuses_what_would_lose_or_mix_runs(tmp_path, capsys):
+    _run(tmp_path, "ProMP", "--max-iterations", "1")
+    with pytest.raises(
+        SystemExit, match=r"This run exists: .*PointGoal_ProMP_seed1.json \(1 meta-test points.*--resume"
+    ):
+        _run(tmp_path, "ProMP", "--max-iterations", "2")  # no --resume: the saved run is not overwritten
+    with pytest.raises(SystemExit, match=r"another config \(episodes_per_task: checkpoint 2, given 3; "):
+        _run(tmp_path, "ProMP", "--max-iterations", "2", "--resume", "--episodes-per-task", "3")
+    data, _ = _outputs(tmp_path, "ProMP")
+    assert len(data["curve"]) == 1 and len(data["segments"]) == 1  # both refusals left the run as it was
+
+    # a run JSON without a checkpoint (written before runs were resumable): refused, then restarted by --resume
+    (tmp_path / "checkpoints" / "PointGoal_ProMP_seed1.pt").unlink()
+    with pytest.raises(SystemExit, match="no checkpoint: --resume restarts it"):
+        _run(tmp_path, "ProMP", "--max-iterations", "1")
+    capsys.readouterr()
+    _run(tmp_path, "ProMP", "--max-iterations", "1", "--resume")
+    out = capsys.readouterr().out
+    assert "no checkpoint at" in out and "starting ProMP on PointGoal-v0 seed 1 fresh" in out
+    data, _ = _outputs(tmp_path, "ProMP")
+    assert len(data["segments"]) == 1 and "--resume" in data["command"]  # a new run in the old one's place
+
+
+def test_rl2_resumes_its_model_counters_and_curve(tmp_path):
+    rl2 = ["--env", "PointGoal-v0", "--seed", "1", "--budget-minutes", "30", "--runs-dir", str(tmp_path)]
+    table3 = _table3()
+    table3.main(["--method", "RL2", *rl2, "--max-env-steps", "320"])  # one rollout: 8 trials of 2 x 20 steps
+    _, first = _outputs(tmp_path, "RL2")
+    table3.main(["--method", "RL2", *rl2, "--max-env-steps", "640", "--resume"])
+    data, second = _outputs(tmp_path, "RL2")
+    assert [(p["env_steps"], p["iterations"]) for p in data["curve"]] == [(320, 1), (640, 2)]
+    assert [(s["env_steps_start"], s["env_steps_end"]) for s in data["segments"]] == [(0, 320), (320, 640)]
+    assert data["complete"] and second["state"]["n_updates"] == 2 * first["state"]["n_updates"]
+    # the second segment trained on from the first's parameters and Adam's step count
+    steps = [s["step"] for s in second["state"]["optimizer"]["state"].values()]
+    assert all(
+        int(s) == 2 * int(f["step"]) for s, f in zip(steps, first["state"]["optimizer"]["state"].values(), strict=True)
+    )
+    assert first["state"]["envs"] != second["state"]["envs"]  # the trial draws went on, not from the seed again
+    with pytest.raises(SystemExit, match="bound RL2 by --max-env-steps"):
+        table3.main(["--method", "RL2", *rl2, "--max-iterations", "3", "--resume"])
+
+
+def test_report_sums_a_runs_segments():
+    _table3()  # puts benchmarks/ on the path
+    report = importlib.import_module("table3_report")
+    segment = {"budget_minutes": 120, "wall_s": 7000.0, "iterations_end": 90, "env_steps_end": 7_200_000}
+    run = {"curve": [{"env_steps": 7_100_000, "wall_s": 1.0}], "segments": [segment, {**segment, "wall_s": 100.5}]}
+    totals = report.run_totals(run)
+    assert totals == {"segments": 2, "budget_minutes": 240, "iterations": 90, "env_steps": 7_200_000, "wall_s": 7100.5}
+    legacy = {"config": {"budget_minutes": 34}, "curve": [{"env_steps": 5, "iterations": 2, "wall_s": 9.0}]}
+    assert report.run_totals(legacy) == {
+        "segments": 1,
+        "budget_minutes": 34,
+        "iterations": 2,
+        "env_steps": 5,
+        "wall_s": 9.0,
+    }
