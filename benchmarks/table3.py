@@ -1,17 +1,21 @@
 """Meta-train a comparison baseline of the paper's Table 3 on a task family, meta-testing at log-spaced env steps.
 
-    python benchmarks/table3.py --method MAML-TRPO --env HalfCheetahVel-v0 --seed 0 --budget-minutes 30
-    python benchmarks/table3.py --method ProMP --env HalfCheetahVel-v0 --seed 0 --budget-minutes 30
-    python benchmarks/table3.py --method RL2 --env HalfCheetahVel-v0 --seed 0 --budget-minutes 30
+    python benchmarks/table3.py --method MAML-TRPO --env HalfCheetahVel-v0 --seed 0 --budget-minutes 120 --resume
+    python benchmarks/table3.py --method ProMP --env HalfCheetahVel-v0 --seed 0 --budget-minutes 120 --resume
+    python benchmarks/table3.py --method RL2 --env HalfCheetahVel-v0 --seed 0 --budget-minutes 120 --resume
 
 Writes ``benchmarks/results/table3_runs/<env>_<method>_seed<k>.json`` after every meta-test (so a run stopped by
 its budget keeps what it measured): ``{"method", "env_id", "seed", "config", "command", "machine", "date",
-"commit", "complete", "curve": [{"env_steps", "return", ...}]}``. ``env_steps`` counts meta-training env steps
-only (meta-test episodes are not counted); ``complete`` is true when ``--max-env-steps`` was reached within the
-budget. MAML-TRPO / ProMP ``return``: the papers' meta-test, the mean over held-out test tasks of the return after
-one inner step (``pre_update_return`` beside it). RL2 ``return``: the mean over test tasks of the trial's last
-episode. The paper's budget (ProMP's run scripts: meta-batch 40, 20 episodes per task, 1001 iterations) is
-``--meta-batch 40 --episodes-per-task 20 --max-env-steps 320000000``; defaults are scaled down for one CPU core.
+"commit", "complete", "curve": [{"env_steps", "return", ...}], "segments": [...]}``, and beside it the run's
+checkpoint ``checkpoints/<env>_<method>_seed<k>.pt``. ``--resume`` continues a run from its checkpoint (one
+segment per session, each budgeted by ``--budget-minutes``; see ``table3_record.py``); without it an existing
+run is refused. ``env_steps`` counts meta-training env steps only (meta-test episodes are not counted);
+``complete`` is true when ``--max-env-steps`` was reached. MAML-TRPO / ProMP ``return``: the papers' meta-test, the
+mean over held-out test tasks of the return after one inner step (``pre_update_return`` beside it); a point with
+``"segment_end": true`` was measured where a segment stopped, off the schedule. RL2 ``return``: the mean over test
+tasks of the trial's last episode. The paper's budget (ProMP's run scripts: meta-batch 40, 20 episodes per task,
+1001 iterations) is ``--meta-batch 40 --episodes-per-task 20 --max-env-steps 320000000``; defaults are scaled down
+for one CPU core.
 """
 
 from __future__ import annotations
@@ -72,6 +76,8 @@ def run_meta_pg(args: argparse.Namespace, record: RunRecord, state: dict[str, An
         if algo.meta_train_env_steps >= next_eval:
             eval_time = _evaluate(algo, record, info, iter_time)
             next_eval = max(next_eval * args.eval_factor, algo.meta_train_env_steps + 1)
+            record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
+        elif time.time() - record.saved_at > 60 * args.checkpoint_minutes:  # meta-tests grow far apart
             record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
     # the state before the segment's closing meta-test: a resumed run continues as if that test had not run
     final = snapshot(_run_state(algo, next_eval))
@@ -143,6 +149,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--first-eval", type=int, default=1, help="first meta-test after this many env steps")
     parser.add_argument("--eval-factor", type=float, default=1.4, help="meta-test when steps grow by this factor")
     parser.add_argument("--rl2-episodes-per-trial", type=int, default=2, help="RL2: episodes of one task a trial")
+    parser.add_argument("--checkpoint-minutes", type=float, default=10, help="checkpoint between meta-tests so often")
     parser.add_argument("--runs-dir", type=Path, default=RUNS_DIR)
     return parser.parse_args(argv)
 

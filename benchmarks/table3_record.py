@@ -3,7 +3,8 @@
 A run is meta-trained in *segments*, one time-budgeted job per session (``benchmarks/table3.py --resume``). After
 every meta-test and at a segment's end the run writes, each atomically (a temporary file renamed over the old):
 
-- its checkpoint ``<runs dir>/checkpoints/<env>_<method>_seed<k>.pt`` (``torch.save`` of plain dicts and tensors,
+- its checkpoint ``<runs dir>/checkpoints/<env>_<method>_seed<k>.pt`` (also every ``--checkpoint-minutes`` between
+  meta-tests, which grow far apart late in a run) (``torch.save`` of plain dicts and tensors,
   read back with ``weights_only=True``): the header (method, env, seed, config), the learner's state (what
   :meth:`~sb3_vib.baselines.meta.MetaPolicyGradient.state_dict` returns and the run's own counters) and the
   record below;
@@ -37,7 +38,7 @@ from sample_efficiency import machine
 
 CHECKPOINT_FORMAT = 1
 # config keys that say how long this segment runs, not what the run is
-SEGMENT_KEYS = ("budget_minutes", "max_env_steps", "max_iterations", "resume", "runs_dir")
+SEGMENT_KEYS = ("budget_minutes", "max_env_steps", "max_iterations", "checkpoint_minutes", "resume", "runs_dir")
 
 
 def run_name(env_id: str, method: str, seed: int) -> str:
@@ -136,7 +137,7 @@ class RunRecord:
         self.command = command
         self.data = data if data is not None else {**header, **run_metadata(command), "complete": False, "curve": []}
         self.data.setdefault("segments", [])
-        self.start = time.time()
+        self.start = self.saved_at = time.time()
 
     @classmethod
     def open(
@@ -213,6 +214,7 @@ class RunRecord:
             stopped_by=stopped_by,
         )
         self.data["complete"] = complete
+        self.saved_at = time.time()
         saved = {"format": CHECKPOINT_FORMAT, "header": self.header, "state": state, "record": self.data}
         _atomic_write(self.checkpoint, lambda tmp: torch.save(saved, tmp))
         _atomic_write(self.path, lambda tmp: tmp.write_text(json.dumps(self.data, indent=1) + "\n"))
