@@ -213,22 +213,45 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
         "",
         "## Runs",
         "",
-        "| run | complete | budget (min) | iterations (VIBMetaSAC: updates) | env steps | wall (s) | load avg "
-        "| command | machine | date | commit |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "A run resumed across sessions (`table3.py --resume`) lists its segments' totals and its first command.",
+        "",
+        "| run | complete | segments | budget (min) | iterations (VIBMetaSAC: updates) | env steps | wall (s) "
+        "| load avg | command | machine | date | commit |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for env_id in sorted(runs):
         for method, method_runs in sorted(runs[env_id].items()):
             for r in sorted(method_runs, key=lambda r: r["seed"]):
-                budget = r.get("config", {}).get("budget_minutes", r.get("budget_minutes", "—"))
-                last = r["curve"][-1]
+                t = run_totals(r)
                 lines.append(
-                    f"| {env_id} {method} seed {r['seed']} | {r.get('complete')} | {budget} | "
-                    f"{last.get('iterations', last.get('updates', '—'))} | {last['env_steps']:,} | "
-                    f"{last.get('wall_s', '—')} | {r.get('load_average_1_5_15_min', '—')} | `{r['command']}` | "
-                    f"{r['machine']} | {r['date']} | {r['commit'][:12]} |"
+                    f"| {env_id} {method} seed {r['seed']} | {r.get('complete')} | {t['segments']} | "
+                    f"{t['budget_minutes']} | {t['iterations']} | {t['env_steps']:,} | {t['wall_s']} | "
+                    f"{r.get('load_average_1_5_15_min', '—')} | `{r['command']}` | {r['machine']} | {r['date']} | "
+                    f"{r['commit'][:12]} |"
                 )
     return "\n".join(lines) + "\n"
+
+
+def run_totals(run: dict[str, Any]) -> dict[str, Any]:
+    """A run's segments, budget, iterations, meta-train env steps and wall time, summed over its segments
+    (``table3.py`` writes a ``segments`` list; a run without one is one segment, read from its last point)."""
+    last = run["curve"][-1]
+    segments = run.get("segments") or []
+    if not segments:
+        return {
+            "segments": 1,
+            "budget_minutes": run.get("config", {}).get("budget_minutes", run.get("budget_minutes", "—")),
+            "iterations": last.get("iterations", last.get("updates", "—")),
+            "env_steps": last["env_steps"],
+            "wall_s": last.get("wall_s", "—"),
+        }
+    return {
+        "segments": len(segments),
+        "budget_minutes": round(sum(s["budget_minutes"] for s in segments), 1),
+        "iterations": segments[-1]["iterations_end"],
+        "env_steps": segments[-1]["env_steps_end"],
+        "wall_s": round(sum(s["wall_s"] for s in segments), 1),
+    }
 
 
 def main() -> None:
