@@ -52,7 +52,8 @@ def _measured(curve: list[dict]) -> list[dict]:
 @pytest.mark.parametrize("method", ["ProMP", "MAML-TRPO"])
 def test_a_run_in_two_segments_is_the_run_in_one(tmp_path, method):
     _run(tmp_path / "whole", method, "--max-iterations", "5")
-    _run(tmp_path / "split", method, "--max-iterations", "3")  # meta-tests at 1, 2 iterations, then one at 3
+    # meta-tests at 1, 2 iterations, then one at 3; a checkpoint after every iteration changes nothing
+    _run(tmp_path / "split", method, "--max-iterations", "3", "--checkpoint-minutes", "0")
     _run(tmp_path / "split", method, "--max-iterations", "5", "--resume")
     whole, whole_saved = _outputs(tmp_path / "whole", method)
     split, split_saved = _outputs(tmp_path / "split", method)
