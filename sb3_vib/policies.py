@@ -358,7 +358,9 @@ class VIBMetaSACPolicy(BasePolicy):
 
     def set_latent(self, z: th.Tensor) -> None:
         """Act with the given z, one row per sub-env (or one row for all)."""
-        self.latent = z.detach().to(self.device).reshape(-1, self.latent_dim)
+        # A plain attribute: straight into __dict__, past nn.Module.__setattr__'s parameter / buffer / module
+        # bookkeeping (collection sets and restores the latent at every env step)
+        self.__dict__["latent"] = z.detach().to(self.device).reshape(-1, self.latent_dim)
 
     @th.no_grad()
     def adapt(
@@ -422,12 +424,12 @@ class VIBMetaSACPolicy(BasePolicy):
         """Act on ``z`` (one row per sub-env, or one for all) inside the block; the latent set by :meth:`adapt` or
         :meth:`reset_latent` is back afterwards. Collection acts this way, so that what a user (or a callback
         during ``learn()``) predicts never depends on the z that collection last drew."""
-        saved = (self.latent, self.latent_mean, self.latent_var)
+        saved = {name: self.__dict__[name] for name in ("latent", "latent_mean", "latent_var")}
         self.set_latent(z)
         try:
             yield
         finally:
-            self.latent, self.latent_mean, self.latent_var = saved
+            self.__dict__.update(saved)  # plain attributes, as in set_latent
 
     def obs_z(self, obs: th.Tensor, z: th.Tensor) -> th.Tensor:
         return th.cat([obs.float().reshape(len(obs), -1), z], dim=-1)

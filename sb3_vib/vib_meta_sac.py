@@ -10,7 +10,7 @@ from stable_baselines3.common.base_class import maybe_make_env
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import FloatSchedule, polyak_update
+from stable_baselines3.common.utils import FloatSchedule
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_vib.buffers import MetaBatch, MultiTaskReplayBuffer
@@ -19,6 +19,7 @@ from sb3_vib.faults import FaultGuard, interrupts_as_keyboard_interrupt
 from sb3_vib.persistence import PersistenceMixin
 from sb3_vib.policies import VIBMetaSACCnnPolicy, VIBMetaSACPolicy, kl_to_standard_normal, tanh_gaussian_sample
 from sb3_vib.progress import TrainingProgress
+from sb3_vib.target_update import polyak_update_
 from sb3_vib.temperatures import TemperatureMixin
 from sb3_vib.validation import check_policy_and_spaces, check_schedule, validate_hyperparameters
 from sb3_vib.vec_env import MultiTaskVecEnv, check_no_vec_normalize, env_horizon, find_multitask_wrapper
@@ -211,6 +212,7 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
         self._initial_collection_done = False
         self.log_ent_coef: th.Tensor | None = None
         self.log_kl_weight: th.Tensor | None = None
+        self._target_pairs: tuple[list[th.Tensor], list[th.Tensor]] | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -315,6 +317,7 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
             "log_ent_coef",
             "log_kl_weight",
             "_fault_guard",
+            "_target_pairs",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -367,6 +370,7 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
         self.policy.set_training_mode(True)
         self._update_learning_rates()
         stats: dict[str, list[th.Tensor]] = {}
+        self._target_pairs = self._value_target_pairs()  # for this call's steps: no module walk per step
         guard = self._fault_guard.begin()  # reliability (faults.py): restore point, batched finite checks
         progress = TrainingProgress(self, gradient_steps, self._show_progress, self.progress_interval_s)
         for step in range(gradient_steps):
@@ -378,11 +382,15 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
             progress.update(step + 1)
         guard.end()  # reliability: check the steps since the last check
         progress.close()
+        self._target_pairs = None
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         # The steps leave their statistics on the device; one host sync here for all of them
         means = th.stack([th.stack(values).mean() for values in stats.values()]).tolist() if stats else []
         for key, mean in zip(stats, means, strict=True):
             self.logger.record(f"train/{key}", mean)
+
+    def _value_target_pairs(self) -> tuple[list[th.Tensor], list[th.Tensor]]:
+        return list(self.policy.value_net.parameters()), list(self.policy.value_target.parameters())
 
     def _gradient_step(self, context: th.Tensor, batch: MetaBatch) -> dict[str, th.Tensor]:
         policy, n_tasks, n = self.policy, batch.observations.shape[0], batch.observations.shape[1]
@@ -446,7 +454,7 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
         }
         stats.update(self._update_temperatures(log_prob.detach(), kl.detach()))
         if (self._n_updates + 1) % self.target_update_interval == 0:
-            polyak_update(policy.value_net.parameters(), policy.value_target.parameters(), self.tau)
+            polyak_update_(*(self._target_pairs or self._value_target_pairs()), self.tau)
         self._n_updates += 1
         return stats
 

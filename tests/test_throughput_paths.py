@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.common.utils import polyak_update
 
 from sb3_vib.buffers import MultiTaskReplayBuffer
 from sb3_vib.policies import tanh_gaussian_sample
+from sb3_vib.target_update import polyak_update_
 from tests.conftest import tiny_model
 
 SYNCS = ("item", "tolist", "numpy", "__bool__", "__float__", "__int__", "__index__")
@@ -162,3 +164,32 @@ def test_cached_device_follows_to():
     assert policy.device == next(policy.parameters()).device
     policy.to("meta")
     assert policy.device.type == "meta"
+
+
+def test_fused_polyak_update_is_sb3s():
+    """The target V's update in two _foreach calls gives SB3's polyak_update numbers exactly."""
+    params = [th.randn(5, 3), th.randn(3)]
+    targets = [th.randn(5, 3), th.randn(3)]
+    expected = [t.clone() for t in targets]
+    polyak_update(params, expected, 0.005)
+    polyak_update_(params, targets, 0.005)
+    assert all(th.equal(t, e) for t, e in zip(targets, expected, strict=True))
+    with pytest.raises(ValueError, match="one each"):
+        polyak_update_(params, targets[:1], 0.005)
+
+
+def test_latent_override_restores_the_adapted_latent():
+    """Collection's latent goes in and out past nn.Module.__setattr__: predict() inside sees it, after it the
+    adapted latent is back (the same tensors), and no parameter or buffer was created."""
+    policy = tiny_model().policy
+    policy.adapt(np.random.default_rng(0).normal(size=(5, 2 * policy.obs_dim + policy.action_dim + 1)))
+    saved = (policy.latent, policy.latent_mean, policy.latent_var)
+    n_state = len(policy.state_dict())
+    z = th.randn(1, policy.latent_dim)
+    obs = th.randn(3, policy.obs_dim)
+    with policy.latent_override(z):
+        assert th.equal(policy.latent, z)
+        inside = policy._predict(obs, deterministic=True)
+    assert all(a is b for a, b in zip((policy.latent, policy.latent_mean, policy.latent_var), saved, strict=True))
+    expected = policy.actor(policy.obs_z(obs, z.expand(3, -1)), True)
+    assert th.equal(inside, expected) and len(policy.state_dict()) == n_state
