@@ -86,7 +86,9 @@ def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: 
         "",
         "Commands: " + "; ".join(f"`{r['command']}` (commit {r['commit']}, {r['date']})" for r in runs),
         "",
-        f"Machine: {runs[0]['machine']}. Runs side by side, one core each, sharing the 2 cores with other jobs.",
+        "Machines: "
+        + "; ".join(f"seed {r['seed']}: {r['machine']}" for r in runs)
+        + ". Runs side by side, one core each, sharing the 2 cores with other jobs.",
         "",
         f"Config (the sample-efficiency benchmark's): nets {arch.get('net_arch')}, encoder "
         f"{arch.get('encoder_net_arch')}, meta-batch {cfg['meta_batch_size']} x batch {cfg['batch_size']}, "
