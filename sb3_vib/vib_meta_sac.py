@@ -212,7 +212,6 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
         self._initial_collection_done = False
         self.log_ent_coef: th.Tensor | None = None
         self.log_kl_weight: th.Tensor | None = None
-        self._target_pairs: tuple[list[th.Tensor], list[th.Tensor]] | None = None
         if _init_setup_model:
             self._setup_model()
 
@@ -317,7 +316,6 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
             "log_ent_coef",
             "log_kl_weight",
             "_fault_guard",
-            "_target_pairs",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -370,7 +368,6 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
         self.policy.set_training_mode(True)
         self._update_learning_rates()
         stats: dict[str, list[th.Tensor]] = {}
-        self._target_pairs = self._value_target_pairs()  # for this call's steps: no module walk per step
         guard = self._fault_guard.begin()  # reliability (faults.py): restore point, batched finite checks
         progress = TrainingProgress(self, gradient_steps, self._show_progress, self.progress_interval_s)
         for step in range(gradient_steps):
@@ -382,15 +379,11 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
             progress.update(step + 1)
         guard.end()  # reliability: check the steps since the last check
         progress.close()
-        self._target_pairs = None
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         # The steps leave their statistics on the device; one host sync here for all of them
         means = th.stack([th.stack(values).mean() for values in stats.values()]).tolist() if stats else []
         for key, mean in zip(stats, means, strict=True):
             self.logger.record(f"train/{key}", mean)
-
-    def _value_target_pairs(self) -> tuple[list[th.Tensor], list[th.Tensor]]:
-        return list(self.policy.value_net.parameters()), list(self.policy.value_target.parameters())
 
     def _gradient_step(self, context: th.Tensor, batch: MetaBatch) -> dict[str, th.Tensor]:
         policy, n_tasks, n = self.policy, batch.observations.shape[0], batch.observations.shape[1]
@@ -454,7 +447,7 @@ class VIBMetaSAC(PersistenceMixin, MetaCollectionMixin, TemperatureMixin, OffPol
         }
         stats.update(self._update_temperatures(log_prob.detach(), kl.detach()))
         if (self._n_updates + 1) % self.target_update_interval == 0:
-            polyak_update_(*(self._target_pairs or self._value_target_pairs()), self.tau)
+            polyak_update_(list(policy.value_net.parameters()), list(policy.value_target.parameters()), self.tau)
         self._n_updates += 1
         return stats
 
