@@ -40,16 +40,13 @@ from stable_baselines3.common.env_util import make_vec_env
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from meta_configs import META_CONFIGS, meta_config
 from sample_efficiency import machine
+from table3_record import run_path
 
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import VIBMetaSAC
 from sb3_vib.callbacks import MetaEvalCallback
 
 RESULTS = Path(__file__).resolve().parent / "results" / "table3_runs"
-
-
-def family(env_id: str) -> str:
-    return env_id.split("-v")[0]
 
 
 def eval_schedule(first: int, budget: int, every: int) -> list[int]:
@@ -99,10 +96,6 @@ class CurveCallback(BaseCallback):
             }
         )
         write(self.record, self.path)
-
-
-def run_path(runs_dir: Path, env_id: str, seed: int) -> Path:
-    return runs_dir / f"{family(env_id)}_VIBMetaSAC_seed{seed}.json"
 
 
 def write(record: dict[str, Any], path: Path) -> Path:
@@ -156,7 +149,7 @@ def main(argv: list[str] | None = None) -> None:
         verbose=1,
     )
     first = kwargs["initial_steps_per_task"] * model.n_train_tasks
-    path = run_path(args.runs_dir, args.env, args.seed)
+    path = run_path(args.env, "VIBMetaSAC", args.seed, args.runs_dir)  # the name table3_report.py reads
     schedule = eval_schedule(first, args.env_steps, args.eval_every)
     callback = CurveCallback(meta_eval, schedule, time.time() + 60 * args.budget_minutes, record, path)
     model.learn(args.env_steps, callback=callback)
