@@ -75,7 +75,14 @@ def plot(env_id: str, steps: np.ndarray, curves: dict[str, np.ndarray], path: Pa
         ax.scatter(*zip(*anchors, strict=True), color="black", marker="*", s=80, label="PEARL (reimplementation logs)")
     if env_id in TARGETS:
         ax.axhline(TARGETS[env_id][1], color="gray", linestyle=":", label=f"target {TARGETS[env_id][1]}")
-    save_curve_figure(fig, ax, path, f"VIBMetaSAC on {env_id} (mean ± 1 std over seeds)", "return on held-out tasks")
+    save_curve_figure(fig, ax, path, f"VIBMetaSAC on {env_id} (mean ± 1 std over seeds)", "return on the test tasks")
+
+
+def test_note(env_id: str) -> str:
+    """What the test tasks are where they are not held out."""
+    if env_id == "AntFwdBack-v0":
+        return " (the 2 directions 4 times each, as PEARL's ant-dir: train = test, nothing held out)"
+    return " (held out)"
 
 
 def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: np.ndarray, a2: np.ndarray) -> str:
@@ -90,16 +97,16 @@ def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: 
         + "; ".join(f"seed {r['seed']}: {r['machine']}" for r in runs)
         + ". Runs side by side, one core each, sharing the 2 cores with other jobs.",
         "",
-        f"Config (the sample-efficiency benchmark's): nets {arch.get('net_arch')}, encoder "
+        f"Config (benchmarks/meta_configs.py's for {env_id}): nets {arch.get('net_arch')}, encoder "
         f"{arch.get('encoder_net_arch')}, meta-batch {cfg['meta_batch_size']} x batch {cfg['batch_size']}, "
         f"{cfg['gradient_steps']} updates per iteration of {cfg['tasks_per_iteration']} tasks x "
         f"({cfg['prior_steps']} prior + {cfg.get('posterior_context_steps', 0)} posterior-context + "
         f"{cfg['posterior_steps']} posterior steps), initial {cfg['initial_steps_per_task']} steps per train task, "
         f"lr {cfg['learning_rate']}.",
         "",
-        "Protocols, on the 30 held-out tasks, 3 episodes each: **PEARL** = episode 3 after 2 exploration episodes on"
-        " the prior (PEARL's AverageReturn_all_test_tasks); **Algorithm 2** = episode 3, z re-inferred after every"
-        " episode.",
+        f"Protocols, on the {cfg['n_test_tasks']} test tasks{test_note(env_id)}, 3 episodes each: **PEARL** = "
+        "episode 3 after 2 exploration episodes on the prior (PEARL's AverageReturn_all_test_tasks); "
+        "**Algorithm 2** = episode 3, z re-inferred after every episode.",
         "",
         "| env steps | seeds | PEARL protocol (mean ± std) | Algorithm 2 (mean ± std) | per seed (PEARL) |",
         "|---:|---:|---:|---:|---|",
