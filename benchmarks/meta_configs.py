@@ -96,6 +96,12 @@ META_CONFIGS: dict[str, dict[str, Any]] = {
 }
 
 
+# What a family's test tasks are where they are not held-out tasks (the others: held out, as PEARL's splits)
+TEST_TASKS: dict[str, str] = {
+    "AntFwdBack-v0": "the 2 directions 4 times each, as PEARL's ant-dir: train = test, nothing held out",
+}
+
+
 def meta_config(env_id: str) -> dict[str, Any]:
     """A copy of ``META_CONFIGS[env_id]``.
 

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from meta_configs import TEST_TASKS
 from summary import update_summary
 
 from sb3_vib.plotting import curve_figure, plot_band, save_curve_figure
@@ -78,13 +79,6 @@ def plot(env_id: str, steps: np.ndarray, curves: dict[str, np.ndarray], path: Pa
     save_curve_figure(fig, ax, path, f"VIBMetaSAC on {env_id} (mean ± 1 std over seeds)", "return on the test tasks")
 
 
-def test_note(env_id: str) -> str:
-    """What the test tasks are where they are not held out."""
-    if env_id == "AntFwdBack-v0":
-        return " (the 2 directions 4 times each, as PEARL's ant-dir: train = test, nothing held out)"
-    return " (held out)"
-
-
 def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: np.ndarray, a2: np.ndarray) -> str:
     cfg = runs[0]["config"]
     arch = cfg.get("policy_kwargs", {})
@@ -104,7 +98,8 @@ def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: 
         f"{cfg['posterior_steps']} posterior steps), initial {cfg['initial_steps_per_task']} steps per train task, "
         f"lr {cfg['learning_rate']}.",
         "",
-        f"Protocols, on the {cfg['n_test_tasks']} test tasks{test_note(env_id)}, 3 episodes each: **PEARL** = "
+        f"Protocols, on the {cfg['n_test_tasks']} test tasks ({TEST_TASKS.get(env_id, 'held out')}), 3 episodes "
+        "each: **PEARL** = "
         "episode 3 after 2 exploration episodes on the prior (PEARL's AverageReturn_all_test_tasks); "
         "**Algorithm 2** = episode 3, z re-inferred after every episode.",
         "",

@@ -41,20 +41,13 @@ from step_cost import ensemble_path_rows, flop_rows, profile_rows, sac_flops, to
 
 import sb3_vib.buffers as buffers
 from sb3_vib import VIBMetaSAC
-from sb3_vib.envs.presets import POINTGOAL_CPU
+from sb3_vib.envs.presets import pointgoal_cpu_kwargs
 
 ENV_ID, SAC_ENV_ID = "HalfCheetahVel-v0", "HalfCheetah-v5"  # same observation (17) and action (6) sizes
 OUTPUT = Path(__file__).parent / "results" / "throughput.md"
 
 
 # -- models with filled buffers ---------------------------------------------------------------------------------
-# make demo's networks and context batch (presets.POINTGOAL_CPU) for the small-size rows
-DEMO_NETS: dict[str, Any] = {
-    "policy_kwargs": POINTGOAL_CPU["policy_kwargs"],
-    "context_batch_size": POINTGOAL_CPU["context_batch_size"],
-}
-
-
 def vib_model(meta_batch: int, batch: int, per_task: int = 2000, **kwargs: Any) -> VIBMetaSAC:
     """Table 2 networks (or ``kwargs``' ones) on HalfCheetahVel-v0; every train task's storage holds ``per_task``
     random transitions."""
@@ -262,7 +255,9 @@ def main() -> None:
 
     vib_large, vib_small = vib_model(16, 256), vib_model(4, 64)
     sac_large, sac_small = sac_model(4096), sac_model(256)
-    vib_demo, sac_demo = vib_model(4, 64, **DEMO_NETS), sac_model(256, net_arch=DEMO_NETS["policy_kwargs"]["net_arch"])
+    demo = pointgoal_cpu_kwargs()  # make demo's networks and context batch, for the small-size target
+    vib_demo = vib_model(4, 64, policy_kwargs=demo["policy_kwargs"], context_batch_size=demo["context_batch_size"])
+    sac_demo = sac_model(256, net_arch=demo["policy_kwargs"]["net_arch"])
     s = args.seconds
     cases = [
         matmul_case(s),
