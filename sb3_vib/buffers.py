@@ -142,24 +142,37 @@ class MultiTaskReplayBuffer:
         assert self._storage is not None and self._context_index is not None
         task_ids = np.asarray(task_ids, dtype=np.int64).reshape(-1)
         n, o, a = len(task_ids), self.obs_dim, self.action_dim
-        rank = _rank_within_task(task_ids)
-        slots = (self.pos[task_ids] + rank) % self.buffer_size
-        parts = ((obs, o), (actions, a), (rewards, 1), (next_obs, o), (dones, 1))
-        self._storage[task_ids, slots] = np.concatenate(
-            [np.asarray(value, dtype=np.float32).reshape(n, width) for value, width in parts], axis=1
-        )
-        counts = np.bincount(task_ids, minlength=self.n_tasks)
-        self.pos = (self.pos + counts) % self.buffer_size
-        self.sizes = np.minimum(self.sizes + counts, self.buffer_size)
-
-        ctx_mask = np.broadcast_to(np.asarray(to_context, dtype=bool), task_ids.shape)
-        if ctx_mask.any():
+        rows = np.empty((n, 2 * o + a + 2), dtype=np.float32)  # one write of whole rows into the storage
+        rows[:, :o] = np.reshape(obs, (n, o))
+        rows[:, o : o + a] = np.reshape(actions, (n, a))
+        rows[:, o + a] = np.reshape(rewards, n)
+        rows[:, o + a + 1 : 2 * o + a + 1] = np.reshape(next_obs, (n, o))
+        rows[:, -1] = np.reshape(dones, n)
+        slots = self._advance(task_ids, self.pos, self.sizes, self.buffer_size)
+        self._storage[task_ids, slots] = rows
+        if isinstance(to_context, (bool, np.bool_)):
+            ctx_tasks, ctx_slots = (task_ids, slots) if to_context else (task_ids[:0], slots[:0])
+        else:
+            ctx_mask = np.broadcast_to(np.asarray(to_context, dtype=bool), task_ids.shape)
             ctx_tasks, ctx_slots = task_ids[ctx_mask], slots[ctx_mask]
-            ctx_rank = _rank_within_task(ctx_tasks)
-            self._context_index[ctx_tasks, (self.context_pos[ctx_tasks] + ctx_rank) % self.context_size] = ctx_slots
-            ctx_counts = np.bincount(ctx_tasks, minlength=self.n_tasks)
-            self.context_pos = (self.context_pos + ctx_counts) % self.context_size
-            self.context_sizes = np.minimum(self.context_sizes + ctx_counts, self.context_size)
+        if len(ctx_tasks):
+            ctx_pos = self._advance(ctx_tasks, self.context_pos, self.context_sizes, self.context_size)
+            self._context_index[ctx_tasks, ctx_pos] = ctx_slots
+
+    @staticmethod
+    def _advance(task_ids: np.ndarray, pos: np.ndarray, sizes: np.ndarray, capacity: int) -> np.ndarray:
+        """The ring slots of new rows ``task_ids`` (several may share a task), and, in place, each task's next
+        write position and size."""
+        counts = np.bincount(task_ids, minlength=len(pos))
+        if counts.max() <= 1:  # one row per task: the common case
+            slots = pos[task_ids]
+            pos[task_ids] = (slots + 1) % capacity
+            sizes[task_ids] = np.minimum(sizes[task_ids] + 1, capacity)
+            return slots
+        slots = (pos[task_ids] + _rank_within_task(task_ids)) % capacity
+        pos[:] = (pos + counts) % capacity
+        sizes[:] = np.minimum(sizes + counts, capacity)
+        return slots
 
     def clear_context(self, task_ids: np.ndarray) -> None:
         """Empty the context storage of the given tasks (their RL storage is kept)."""

@@ -12,6 +12,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import RolloutReturn, TrainFreq
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_vib.acting import FewRowActor
 from sb3_vib.buffers import MetaBatch
 from sb3_vib.faults import critical_section
 
@@ -67,12 +68,14 @@ class MetaCollectionMixin:
                 Phase("posterior", chunk, self.posterior_steps, True, False, False),
             ]
         continue_training = True
-        for phase in plan:
-            if phase.clear_context:
-                self.replay_buffer.clear_context(phase.tasks)
-            continue_training = self._collect_on_tasks(phase, callback)
-            if not continue_training or self.num_timesteps >= self._total_timesteps:
-                break
+        actor = self.policy.few_row_actor()  # the weights stay fixed until train()
+        with self.task_env.not_recording():  # the context storage of the replay buffer holds the context
+            for phase in plan:
+                if phase.clear_context:
+                    self.replay_buffer.clear_context(phase.tasks)
+                continue_training = self._collect_on_tasks(phase, callback, actor)
+                if not continue_training or self.num_timesteps >= self._total_timesteps:
+                    break
         # A budget that ends inside the initial collection leaves the rest of it to the next learn() call
         self._initial_collection_done = bool((self.replay_buffer.sizes[train_ids] >= self.initial_steps_per_task).all())
         self.iteration += 1
@@ -102,7 +105,9 @@ class MetaCollectionMixin:
     def _context(self: VIBMetaSAC, batch: MetaBatch) -> th.Tensor:
         return self.policy.context_features(batch.observations, batch.actions, batch.rewards, batch.next_observations)
 
-    def _collect_on_tasks(self: VIBMetaSAC, phase: Phase, callback: BaseCallback) -> bool:
+    def _collect_on_tasks(
+        self: VIBMetaSAC, phase: Phase, callback: BaseCallback, actor: FewRowActor | None = None
+    ) -> bool:
         """Run whole episodes on ``phase.tasks`` (one per sub-env) until each has at least ``phase.steps``
         transitions, re-drawing z after every episode (the first on the prior). Only the steps of the tasks being
         collected count in ``num_timesteps``: spare sub-envs, and sub-envs whose task has its steps while others
@@ -119,8 +124,7 @@ class MetaCollectionMixin:
         counts = np.zeros(self.n_envs, dtype=np.int64)
         finished = ~active
         while not finished.all():
-            with self.policy.latent_override(z):  # a callback's predict() below must not see this z
-                actions, _ = self.policy.predict(obs, deterministic=False)
+            actions, buffer_actions = self.policy.act(obs, z, actor)  # env units, and squashed to [-1, 1] (stored)
             new_obs, rewards, dones, infos = self.env.step(actions)  # type: ignore[union-attr]
             collecting = ~finished
             next_obs = np.array(new_obs, dtype=np.float32, copy=True)
@@ -136,7 +140,7 @@ class MetaCollectionMixin:
                 self.replay_buffer.add(
                     env_tasks[store],
                     obs[store],
-                    self.policy.scale_action(actions)[store],
+                    buffer_actions[store],
                     rewards[store],
                     next_obs[store],
                     terminated[store],

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -20,6 +19,7 @@ from stable_baselines3.sac.policies import Actor
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_vib.acting import FewRowActor
 from sb3_vib.critics import QEnsemble
 from sb3_vib.features import ContextFeatures, ObservationFeatures, ObservationLatentExtractor, ValueNetwork
 from sb3_vib.weight_init import WEIGHT_INITS, pearl_init_networks_
@@ -419,27 +419,43 @@ class VIBMetaSACPolicy(BasePolicy):
             self._warned_batch_size = True
         return self.latent.new_zeros((n, self.latent_dim))
 
-    @contextlib.contextmanager
-    def latent_override(self, z: th.Tensor) -> Iterator[None]:
-        """Act on ``z`` (one row per sub-env, or one for all) inside the block; the latent set by :meth:`adapt` or
-        :meth:`reset_latent` is back afterwards. Collection acts this way, so that what a user (or a callback
-        during ``learn()``) predicts never depends on the z that collection last drew."""
-        saved = {name: self.__dict__[name] for name in ("latent", "latent_mean", "latent_var")}
-        self.set_latent(z)
-        try:
-            yield
-        finally:
-            self.__dict__.update(saved)  # plain attributes, as in set_latent
-
     def obs_z(self, obs: th.Tensor, z: th.Tensor) -> th.Tensor:
         return th.cat([obs.float().reshape(len(obs), -1), z], dim=-1)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         obs = observation.float().reshape(-1, self.obs_dim)  # type: ignore[union-attr]
-        mean, log_std, _ = self.actor.get_action_dist_params(self.obs_z(obs, self._latent_for(len(obs))))
-        # SB3's SquashedDiagGaussianDistribution.actions_from_params, without building a torch.distributions.Normal
-        # (its argument checks cost more than the actor's forward on a few rows)
+        return self._squashed_actions(obs, self._latent_for(len(obs)), deterministic)
+
+    def _squashed_actions(self, obs: th.Tensor, z: th.Tensor, deterministic: bool) -> th.Tensor:
+        """a ~ pi(.|s, z) squashed to [-1, 1] (the mode's tanh with ``deterministic``): SB3's
+        SquashedDiagGaussianDistribution.actions_from_params, without building a torch.distributions.Normal (its
+        argument checks cost more than the actor's forward on a few rows)."""
+        mean, log_std, _ = self.actor.get_action_dist_params(self.obs_z(obs, z))
         return th.tanh(mean if deterministic else mean + th.randn_like(mean) * log_std.exp())
+
+    def few_row_actor(self) -> FewRowActor | None:
+        """A frozen copy of the actor for acting on a few rows per call (collection's), or None for an actor it
+        cannot copy (then :meth:`act` runs the actor itself)."""
+        return FewRowActor(self.actor) if FewRowActor.supports(self.actor) else None
+
+    @th.no_grad()
+    def act(
+        self, observation: np.ndarray, z: th.Tensor, actor: FewRowActor | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Collection's path: a ~ pi(.|s, z) for a batch of observations, one row of ``z`` each; returns the
+        actions in the env's units and squashed to [-1, 1] (as the replay buffer stores them). The numbers of
+        ``predict(observation, deterministic=False)`` with ``z`` as the latent, without predict()'s per-call checks
+        and without touching the latent that :meth:`adapt` set (a callback's predict() never sees this z).
+
+        :param actor: :meth:`few_row_actor`'s copy of the current weights, to act faster; None: the actor itself
+        """
+        obs = th.as_tensor(observation, device=self.device).float().reshape(len(z), self.obs_dim)
+        if actor is None:
+            squashed = self._squashed_actions(obs, z, deterministic=False)
+        else:
+            squashed = actor.sample(self.obs_z(obs, z))
+        squashed = squashed.cpu().numpy()
+        return self.unscale_action(squashed), squashed
 
     @property
     def device(self) -> th.device:

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 from gymnasium import spaces
@@ -31,7 +32,8 @@ class MultiTaskVecEnv(VecEnvWrapper):
 
     The wrapper records each sub-env's transitions ``(s, a, r, s')`` since its task was last set
     (:meth:`get_context`); actions are recorded as passed to ``step`` (the env's action units) and ``s'`` of the
-    last step of an episode is the terminal observation.
+    last step of an episode is the terminal observation. Inside :meth:`not_recording` (VIBMetaSAC's collection
+    in ``learn()``, whose replay buffer keeps the context) nothing is recorded.
 
     :param venv: a VecEnv whose sub-envs implement the task API (``sample_tasks``, ``set_task``, ``get_task``)
     :param n_train_tasks: number of train tasks (default: the family's ``default_n_train_tasks``)
@@ -83,7 +85,8 @@ class MultiTaskVecEnv(VecEnvWrapper):
         self.action_dim = int(np.prod(venv.action_space.shape))
         self._task_ids = np.full(self.num_envs, -1, dtype=np.int64)
         self._contexts: list[list[np.ndarray]] = [[] for _ in range(self.num_envs)]
-        self._last_obs: np.ndarray | None = None
+        self._last_obs: np.ndarray | None = None  # None: nothing to record until the next reset()
+        self._recording = True
         self._actions: np.ndarray | None = None
         self._episode_steps = np.zeros(self.num_envs, dtype=np.int64)
         self.set_task_ids(self.train_task_ids[np.arange(self.num_envs) % self.n_train_tasks])
@@ -132,10 +135,22 @@ class MultiTaskVecEnv(VecEnvWrapper):
         for i in range(self.num_envs) if env_idx is None else [env_idx]:
             self._contexts[i] = []
 
+    @contextlib.contextmanager
+    def not_recording(self) -> Iterator[None]:
+        """Record no context inside the block; recording resumes at the first ``reset()`` after it (the
+        transitions in between are not recorded)."""
+        self._recording, self._last_obs = False, None
+        try:
+            yield
+        finally:
+            self._recording = True
+
     def reset(self) -> VecEnvObs:
         obs = self.venv.reset()
         self._episode_steps[:] = 0
-        self._last_obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
+        self._last_obs = None
+        if self._recording:
+            self._last_obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -145,8 +160,12 @@ class MultiTaskVecEnv(VecEnvWrapper):
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
         obs, dones = self._truncate(obs, dones, infos)
+        for i, info in enumerate(infos):
+            info["task_id"] = int(self._task_ids[i])
+        if self._last_obs is None:  # not recording (or no reset yet)
+            return obs, rewards, dones, infos
         flat_obs = np.asarray(obs, dtype=np.float32).reshape(self.num_envs, -1)
-        if self._last_obs is not None and self._actions is not None:
+        if self._actions is not None:
             next_obs = flat_obs.copy()
             for i in np.flatnonzero(dones):  # the episode's real last observation, not the reset one
                 next_obs[i] = np.asarray(infos[i]["terminal_observation"], np.float32).ravel()
@@ -155,8 +174,6 @@ class MultiTaskVecEnv(VecEnvWrapper):
             )
             for context, row in zip(self._contexts, rows, strict=True):
                 context.append(row)
-        for i, info in enumerate(infos):
-            info["task_id"] = int(self._task_ids[i])
         self._last_obs = flat_obs
         return obs, rewards, dones, infos
 

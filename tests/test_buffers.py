@@ -51,6 +51,23 @@ def test_ring_overwrites_oldest_and_sampling_stays_in_task():
     np.testing.assert_array_equal(batch.observations.numpy()[..., 0], rewards)  # one gather: rows stay aligned
 
 
+def test_distinct_and_repeated_task_rows_fill_the_rings_alike():
+    """One row per task per add (collection's case) and all rows of a task in one add give the same storage,
+    positions and sizes, across a ring wrap of the RL and the context storage."""
+    one_by_one, together = MultiTaskReplayBuffer(3, 4, 1, 1, 3), MultiTaskReplayBuffer(3, 4, 1, 1, 3)
+    for step in range(6):
+        _add(one_by_one, [2, 0], start=10.0 * step)
+    for task in (2, 0):
+        values = np.array([10.0 * step + (task == 0) for step in range(6)], dtype=np.float32)[:, None]
+        together.add(np.full(6, task), values, values, values[:, 0], values + 0.5, np.zeros(6))
+    for name in ("pos", "sizes", "context_pos", "context_sizes"):
+        np.testing.assert_array_equal(getattr(one_by_one, name), getattr(together, name))
+    np.testing.assert_array_equal(one_by_one._storage, together._storage)
+    np.testing.assert_array_equal(one_by_one._context_index, together._context_index)
+    np.testing.assert_array_equal(one_by_one.sizes, [4, 0, 4])
+    assert set(one_by_one._arrays["rewards"][0]) == {21.0, 31.0, 41.0, 51.0}
+
+
 def test_context_storage_is_separate_and_clearable():
     buffer = MultiTaskReplayBuffer(2, 20, 1, 1, 5)
     _add(buffer, [0, 0, 0], to_context=False)

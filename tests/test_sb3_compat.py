@@ -107,6 +107,15 @@ def _pixels_model(**policy_kwargs) -> VIBMetaSAC:
     return VIBMetaSAC("CnnPolicy", env, max_episode_steps=20, seed=0, **tiny)
 
 
+def test_cnn_policy_acts_in_collection_as_predict_does():
+    """The few-row copy of the actor runs a CNN actor's own features extractor."""
+    from tests.test_throughput_paths import act_matches_predict
+
+    policy = _pixels_model().policy
+    assert policy.few_row_actor().features is not None
+    act_matches_predict(policy, np.stack([policy.observation_space.sample() for _ in range(3)]))
+
+
 def test_cnn_policy_meta_trains_and_adapts_on_pixels(tmp_path):
     model = tiny_model(
         DummyVecEnv([lambda: PointGoalPixelsEnv()]), max_episode_steps=20, policy_kwargs=dict(net_arch=[16])

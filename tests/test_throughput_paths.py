@@ -10,6 +10,7 @@ import torch as th
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
 from stable_baselines3.common.utils import polyak_update
 
+from sb3_vib.acting import FewRowActor
 from sb3_vib.buffers import MultiTaskReplayBuffer
 from sb3_vib.policies import tanh_gaussian_sample
 from sb3_vib.target_update import polyak_update_
@@ -178,18 +179,45 @@ def test_fused_polyak_update_is_sb3s():
         polyak_update_(params, targets[:1], 0.005)
 
 
-def test_latent_override_restores_the_adapted_latent():
-    """Collection's latent goes in and out past nn.Module.__setattr__: predict() inside sees it, after it the
-    adapted latent is back (the same tensors), and no parameter or buffer was created."""
-    policy = tiny_model().policy
-    policy.adapt(np.random.default_rng(0).normal(size=(5, 2 * policy.obs_dim + policy.action_dim + 1)))
+def act_matches_predict(policy, obs: np.ndarray) -> None:
+    """policy.act (collection's path), with and without the few-row copy of the actor, draws the actions predict()
+    draws with that z as the latent, from the same random numbers; the squashed copy is what scale_action gives;
+    the adapted latent stays (the same tensors)."""
+    policy.set_training_mode(False)
+    policy.adapt(np.zeros((0, 2 * policy.obs_dim + policy.action_dim + 1), dtype=np.float32))
     saved = (policy.latent, policy.latent_mean, policy.latent_var)
-    n_state = len(policy.state_dict())
-    z = th.randn(1, policy.latent_dim)
-    obs = th.randn(3, policy.obs_dim)
-    with policy.latent_override(z):
-        assert th.equal(policy.latent, z)
-        inside = policy._predict(obs, deterministic=True)
+    z = th.randn(len(obs), policy.latent_dim)
+    outputs = []
+    for actor in (None, policy.few_row_actor()):
+        th.manual_seed(5)
+        outputs.append(policy.act(obs, z, actor))
     assert all(a is b for a, b in zip((policy.latent, policy.latent_mean, policy.latent_var), saved, strict=True))
-    expected = policy.actor(policy.obs_z(obs, z.expand(3, -1)), True)
-    assert th.equal(inside, expected) and len(policy.state_dict()) == n_state
+    policy.set_latent(z)
+    th.manual_seed(5)
+    expected, _ = policy.predict(obs, deterministic=False)
+    for actions, squashed in outputs:
+        np.testing.assert_allclose(actions, expected, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(squashed, policy.scale_action(expected), rtol=1e-5, atol=1e-5)
+        assert np.abs(squashed).max() <= 1.0 and not np.allclose(squashed, squashed[0])
+
+
+@pytest.mark.parametrize("activation", [th.nn.ReLU, th.nn.Tanh])
+def test_collection_act_paths_give_predicts_actions(activation):
+    policy = tiny_model(policy_kwargs=dict(net_arch=[16, 16], activation_fn=activation)).policy
+    act_matches_predict(policy, np.random.default_rng(1).normal(size=(3, policy.obs_dim)))
+
+
+def test_few_row_actor_copies_the_weights_when_built_and_refuses_what_it_cannot_copy():
+    policy = tiny_model().policy
+    actor = policy.few_row_actor()
+    x = th.randn(4, policy.obs_dim + policy.latent_dim)
+    th.manual_seed(0)
+    before = actor.sample(x)
+    with th.no_grad():
+        policy.actor.mu.bias.add_(1.0)  # a gradient step after the copy: the copy keeps the old weights
+    th.manual_seed(0)
+    assert th.equal(actor.sample(x), before)
+    th.manual_seed(0)
+    assert not th.allclose(policy.few_row_actor().sample(x), before)
+    with pytest.raises(ValueError, match="without gSDE"):
+        FewRowActor(policy.critic)

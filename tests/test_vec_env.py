@@ -46,6 +46,37 @@ def test_context_records_transitions_since_task_set():
     assert len(env.get_context(0)) == 0 and len(env.get_context(1)) == 0
 
 
+def test_nothing_is_recorded_while_not_recording_and_recording_resumes_at_reset():
+    env = MultiTaskVecEnv(make_vec_env("PointGoal-v0", n_envs=2), n_train_tasks=4, n_test_tasks=2)
+    env.set_task_ids([4, 5])
+    action = np.full((2, 2), 0.5, dtype=np.float32)
+    with env.not_recording():
+        env.reset()
+        env.step(action)
+        env.step(action)
+    assert len(env.get_context(0)) == 0
+    env.step(action)  # mid-episode after the block: its s is unknown, so nothing yet
+    assert len(env.get_context(0)) == 0
+    obs = env.reset()
+    new_obs, rewards, _, infos = env.step(action)
+    assert [info["task_id"] for info in infos] == [4, 5]
+    np.testing.assert_allclose(env.get_context(1)[0], np.concatenate([obs[1], action[1], [rewards[1]], new_obs[1]]))
+
+
+def test_learn_records_no_context_in_the_wrapper():
+    """learn()'s collection keeps the context in the replay buffer only; the wrapper records again after it."""
+    from tests.conftest import tiny_model
+
+    model = tiny_model()
+    model.learn(60)
+    env = model.task_env
+    assert model.replay_buffer.context_sizes.sum() > 0
+    assert all(len(c) == 0 for c in env.get_context())
+    env.reset()
+    env.step(np.zeros((env.num_envs, env.action_dim), dtype=np.float32))
+    assert all(len(c) == 1 for c in env.get_context())
+
+
 def test_env_without_task_api_is_refused_by_name():
     with pytest.raises(TypeError, match="sample_tasks, set_task, get_task"):
         MultiTaskVecEnv(make_vec_env("Pendulum-v1"))
