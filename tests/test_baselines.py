@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -14,6 +15,7 @@ from sb3_vib.baselines import MAMLTRPO, ProMP, TaskSampler
 from sb3_vib.baselines.meta import MetaBatch, MetaPolicyGradient
 from sb3_vib.baselines.policy import GaussianMLPPolicy, Params, gaussian_log_prob
 from sb3_vib.baselines.sampler import TaskBatch
+from tests.test_collection import EpisodeTaskEnv
 
 
 def _toy_learner(cls: type[MetaPolicyGradient], obs_dim: int, action_dim: int, **kwargs) -> MetaPolicyGradient:
@@ -158,6 +160,42 @@ def test_meta_gradient_has_the_form_the_promp_paper_states(cls):
 
 def _pointgoal_learner(cls: type[MetaPolicyGradient], n_tasks: int = 4, episodes: int = 10, **kwargs):
     return cls(TaskSampler("PointGoal-v0", n_tasks, episodes, seed=0), seed=0, **kwargs)
+
+
+class RandomLengthTaskEnv(EpisodeTaskEnv):
+    """Episodes that terminate after 2 to 11 steps (drawn at reset), counting every step taken."""
+
+    def __init__(self):
+        super().__init__()
+        self.steps_taken = 0
+
+    def reset(self, *, seed=None, options=None):
+        out = super().reset(seed=seed)
+        self.length = int(self.np_random.integers(2, 12))
+        return out
+
+    def step(self, action):
+        self.steps_taken += 1
+        return super().step(action)
+
+
+def test_sampler_steps_only_the_sub_envs_inside_their_episode():
+    """Early termination: each sub-env steps exactly its episode (no auto-reset episodes run on while others
+    finish), the mask marks exactly those steps, and only they count as env steps."""
+    gym.register("Sb3VibTestRandomLength-v0", entry_point=RandomLengthTaskEnv, max_episode_steps=15)
+    try:
+        sampler = TaskSampler("Sb3VibTestRandomLength-v0", 3, 4, n_train_tasks=3, n_test_tasks=1, seed=0)
+        policy = GaussianMLPPolicy(2, 2, hidden_sizes=(4,))
+        for _ in range(2):
+            episodes = sampler.sample(policy, sampler.train_task_ids)
+        envs = [env.unwrapped for env in sampler._venv.envs]
+        lengths = np.concatenate([e.mask.sum(0) for e in episodes])
+        np.testing.assert_array_equal(lengths, [env.length for env in envs])
+        assert len(set(lengths.tolist())) > 1 and sum(env.steps_taken for env in envs) == sampler.total_env_steps
+        for e in episodes:  # a prefix of the time axis; no reward recorded after an episode's end
+            assert (e.mask[:-1] >= e.mask[1:]).all() and (e.rewards[~e.mask] == 0).all()
+    finally:
+        gym.registry.pop("Sb3VibTestRandomLength-v0")
 
 
 @pytest.mark.parametrize("kind", ["log_likelihood", "likelihood_ratio"])

@@ -4,8 +4,8 @@
 ``DummyVecEnv`` wrapped in :class:`~sb3_vib.vec_env.MultiTaskVecEnv` (so the train / test split is the one every
 method of sb3-vib sees), one episode per sub-env, with one batched policy forward per step for all tasks: the
 sub-envs of task ``i`` act with parameter set ``i`` (``torch.func.vmap`` over ``functional_call``). The horizon is
-the ``max_episode_steps`` of the env's ``TimeLimit``. A sub-env whose episode terminates early is masked for the
-rest of the batch; only steps inside episodes count as env steps.
+the ``max_episode_steps`` of the env's ``TimeLimit``. A sub-env whose episode ends early stops stepping and is
+masked for the rest of the batch; only steps inside episodes count (and run) as env steps.
 
 :func:`process_episodes` turns one task's episodes into a :class:`TaskBatch`: discounted returns, the linear-feature
 baseline fitted on them, advantages ``return - baseline`` (GAE with lambda = 1), normalised per task, as in ProMP's
@@ -193,7 +193,8 @@ class TaskSampler:
         if self._pending_seed is not None:
             self.env.seed(self._pending_seed)
             self._pending_seed = None
-        obs = np.asarray(self.env.reset(), dtype=np.float32)
+        with self.env.not_recording():  # no context is read: the wrapper only sets the tasks here
+            obs = np.asarray(self.env.reset(), dtype=np.float32)
         steps = self.horizon
         n_envs = self.env.num_envs
         obs_buf = np.zeros((steps, n_envs, obs.shape[1]), np.float32)
@@ -204,10 +205,11 @@ class TaskSampler:
         for t in range(steps):
             actions = act(obs)
             obs_buf[t], act_buf[t], mask[t] = obs, actions, alive
-            obs, rewards, dones, _ = self.env.step(np.clip(actions, self.action_low, self.action_high))
-            obs = np.asarray(obs, dtype=np.float32)
-            rew_buf[t] = rewards
-            alive = alive & ~dones
+            clipped = np.clip(actions, self.action_low, self.action_high)
+            for i in np.flatnonzero(alive):  # only sub-envs inside their episode step (no auto-reset)
+                obs[i], reward, terminated, truncated, _ = self._venv.envs[i].step(clipped[i])
+                rew_buf[t, i] = np.float32(reward)  # as a DummyVecEnv returns it
+                alive[i] = not (terminated or truncated)
             if not alive.any():
                 break
         used = slice(0, n_tasks * per_task)
