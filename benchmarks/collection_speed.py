@@ -40,6 +40,7 @@ class LearnCase:
         self.cpu: list[float] = []
         self.train_share: list[float] = []
         self.without_train: list[float] = []  # steps/s of the time outside train()
+        self.stepped = 0.0  # sub-env steps run per counted env step (spare sub-envs step without storing)
 
     def measure(self) -> None:
         model = self.make()
@@ -51,6 +52,14 @@ class LearnCase:
             spent[0] += time.perf_counter() - start
 
         model.train = timed_train
+        env, vec_steps = model.get_env(), [0]
+        step_wait = env.step_wait
+
+        def counted_step_wait() -> Any:
+            vec_steps[0] += 1
+            return step_wait()
+
+        env.step_wait = counted_step_wait
         cpu, wall = time.process_time(), time.perf_counter()
         model.learn(self.steps)
         wall = time.perf_counter() - wall
@@ -58,6 +67,7 @@ class LearnCase:
         self.cpu.append(model.num_timesteps / (time.process_time() - cpu))
         self.train_share.append(spent[0] / wall)
         self.without_train.append(model.num_timesteps / (wall - spent[0]))
+        self.stepped = vec_steps[0] * env.num_envs / model.num_timesteps
 
     def rate(self, which: str = "best") -> float:
         return {"best": max(self.wall), "median": statistics.median(self.wall), "cpu": max(self.cpu)}[which]
@@ -129,14 +139,15 @@ def collection_rows(cases: list[tuple[str, int, LearnCase, LearnCase]]) -> tuple
             f"{100 * statistics.median(vib.train_share):.0f}% | {ratio['best']:.2f}x | "
             f"{ratio['median']:.2f}x ({min(v / s for v, s in zip(vib.wall, sac.wall, strict=True)):.2f}-"
             f"{max(v / s for v, s in zip(vib.wall, sac.wall, strict=True)):.2f}) | {ratio['cpu']:.2f}x | "
-            f"{max(vib.without_train) / sac.rate():.2f}x |"
+            f"{max(vib.without_train) / sac.rate():.2f}x | {vib.stepped:.2f} | {sac.stepped:.2f} |"
         )
     return rows, worst
 
 
 HEADER = (
     "| env | n_envs | env steps | VIBMetaSAC steps/s | SAC steps/s | VIBMetaSAC time in train() | ratio (best) | "
-    "ratio (median, range) | ratio (CPU time) | ratio outside train() (best) |\n" + "|---" * 10 + "|"
+    "ratio (median, range) | ratio (CPU time) | ratio outside train() (best) | VIBMetaSAC sub-env steps per env "
+    "step | SAC sub-env steps per env step |\n" + "|---" * 12 + "|"
 )
 
 

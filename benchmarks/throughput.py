@@ -466,7 +466,10 @@ def main() -> None:
         f"given the same budget: VIBMetaSAC's initial collection (16 train tasks x 1 episode) plus "
         f"{args.collection_iterations} iterations (5 tasks x 1000 steps), each followed by one Table 2 gradient "
         "step. SAC: `learning_starts=0, gradient_steps=0`, acting with its policy. 'ratio outside train()' "
-        "divides VIBMetaSAC's steps by its time outside train(): the collection loop alone.",
+        "divides VIBMetaSAC's steps by its time outside train(): the collection loop alone. 'sub-env steps per "
+        "env step': the steps the sub-envs ran per step counted (stored) in the budget; VIBMetaSAC's above 1 are "
+        "spare sub-envs stepping while the last task of a phase finishes whole episodes (16 initial tasks on 5 "
+        "sub-envs).",
         "",
         HEADER,
         *collection,

@@ -105,13 +105,12 @@ class MetaCollectionMixin:
     def _context(self: VIBMetaSAC, batch: MetaBatch) -> th.Tensor:
         return self.policy.context_features(batch.observations, batch.actions, batch.rewards, batch.next_observations)
 
-    def _collect_on_tasks(
-        self: VIBMetaSAC, phase: Phase, callback: BaseCallback, actor: FewRowActor | None = None
-    ) -> bool:
+    def _collect_on_tasks(self: VIBMetaSAC, phase: Phase, callback: BaseCallback, actor: FewRowActor | None) -> bool:
         """Run whole episodes on ``phase.tasks`` (one per sub-env) until each has at least ``phase.steps``
         transitions, re-drawing z after every episode (the first on the prior). Only the steps of the tasks being
         collected count in ``num_timesteps``: spare sub-envs, and sub-envs whose task has its steps while others
-        finish, step on but store and count nothing."""
+        finish, step on but store and count nothing. The actions come from ``actor`` (the policy's
+        ``few_row_actor()`` copy of this iteration's weights; None: the actor itself)."""
         tasks, steps = phase.tasks, phase.steps
         if steps <= 0 or len(tasks) == 0:
             return True
