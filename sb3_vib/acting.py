@@ -28,7 +28,7 @@ class FewRowActor:
         if not self.supports(actor):
             raise ValueError(
                 "FewRowActor copies an SB3 SAC Actor without gSDE whose latent_pi holds Linear layers and "
-                "parameter-free activations; act with the actor itself (policy._squashed_actions) instead."
+                "parameter-free activations; act with the actor itself (FewRowActor.copy_of returns None for it)."
             )
         with th.no_grad():
             self.layers = [
@@ -39,6 +39,11 @@ class FewRowActor:
         extractor = actor.features_extractor
         self.features = None if isinstance(extractor, FlattenExtractor) else (actor, extractor)
         self.action_dim = actor.mu.out_features
+
+    @classmethod
+    def copy_of(cls, actor: nn.Module) -> FewRowActor | None:
+        """The copy of ``actor``, or None for an actor this class cannot copy (act with the actor itself)."""
+        return cls(actor) if cls.supports(actor) else None
 
     @staticmethod
     def supports(actor: nn.Module) -> bool:

@@ -68,7 +68,7 @@ class MetaCollectionMixin:
                 Phase("posterior", chunk, self.posterior_steps, True, False, False),
             ]
         continue_training = True
-        actor = self.policy.few_row_actor()  # the weights stay fixed until train()
+        actor = FewRowActor.copy_of(self.actor)  # the weights stay fixed until train()
         with self.task_env.not_recording():  # the context storage of the replay buffer holds the context
             for phase in plan:
                 if phase.clear_context:
@@ -109,8 +109,8 @@ class MetaCollectionMixin:
         """Run whole episodes on ``phase.tasks`` (one per sub-env) until each has at least ``phase.steps``
         transitions, re-drawing z after every episode (the first on the prior). Only the steps of the tasks being
         collected count in ``num_timesteps``: spare sub-envs, and sub-envs whose task has its steps while others
-        finish, step on but store and count nothing. The actions come from ``actor`` (the policy's
-        ``few_row_actor()`` copy of this iteration's weights; None: the actor itself)."""
+        finish, step on but store and count nothing. The actions come from ``actor`` (``FewRowActor.copy_of``
+        this iteration's actor; None: the actor itself)."""
         tasks, steps = phase.tasks, phase.steps
         if steps <= 0 or len(tasks) == 0:
             return True

@@ -424,37 +424,27 @@ class VIBMetaSACPolicy(BasePolicy):
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         obs = observation.float().reshape(-1, self.obs_dim)  # type: ignore[union-attr]
-        return self._squashed_actions(obs, self._latent_for(len(obs)), deterministic)
+        return self._squashed_actions(self.obs_z(obs, self._latent_for(len(obs))), deterministic)
 
-    def _squashed_actions(self, obs: th.Tensor, z: th.Tensor, deterministic: bool) -> th.Tensor:
+    def _squashed_actions(self, obs_z: th.Tensor, deterministic: bool) -> th.Tensor:
         """a ~ pi(.|s, z) squashed to [-1, 1] (the mode's tanh with ``deterministic``): SB3's
         SquashedDiagGaussianDistribution.actions_from_params, without building a torch.distributions.Normal (its
         argument checks cost more than the actor's forward on a few rows)."""
-        mean, log_std, _ = self.actor.get_action_dist_params(self.obs_z(obs, z))
+        mean, log_std, _ = self.actor.get_action_dist_params(obs_z)
         return th.tanh(mean if deterministic else mean + th.randn_like(mean) * log_std.exp())
-
-    def few_row_actor(self) -> FewRowActor | None:
-        """A frozen copy of the actor for acting on a few rows per call (collection's), or None for an actor it
-        cannot copy (then :meth:`act` runs the actor itself)."""
-        return FewRowActor(self.actor) if FewRowActor.supports(self.actor) else None
 
     @th.no_grad()
     def act(
         self, observation: np.ndarray, z: th.Tensor, actor: FewRowActor | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Collection's path: a ~ pi(.|s, z) for a batch of observations, one row of ``z`` each; returns the
-        actions in the env's units and squashed to [-1, 1] (as the replay buffer stores them). The numbers of
-        ``predict(observation, deterministic=False)`` with ``z`` as the latent, without predict()'s per-call checks
-        and without touching the latent that :meth:`adapt` set (a callback's predict() never sees this z).
+        """Collection's path: a ~ pi(.|s, z), one row of ``z`` per observation, in the env's units and squashed to
+        [-1, 1] (as stored). predict()'s numbers with ``z`` as the latent, without its per-call checks and without
+        touching the latent that :meth:`adapt` set (a callback's predict() never sees this z).
 
-        :param actor: :meth:`few_row_actor`'s copy of the current weights, to act faster; None: the actor itself
+        :param actor: ``FewRowActor.copy_of(policy.actor)``, a faster copy of the current weights; None: the actor
         """
-        obs = th.as_tensor(observation, device=self.device).float().reshape(len(z), self.obs_dim)
-        if actor is None:
-            squashed = self._squashed_actions(obs, z, deterministic=False)
-        else:
-            squashed = actor.sample(self.obs_z(obs, z))
-        squashed = squashed.cpu().numpy()
+        obs_z = self.obs_z(th.as_tensor(observation, device=self.device).reshape(len(z), self.obs_dim), z)
+        squashed = (self._squashed_actions(obs_z, False) if actor is None else actor.sample(obs_z)).cpu().numpy()
         return self.unscale_action(squashed), squashed
 
     @property

@@ -15,6 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from torch import nn
 
 from sb3_vib import VIBMetaSAC, VIBMetaSACPolicy
+from sb3_vib.acting import FewRowActor
 from sb3_vib.envs.pixels import PointGoalPixelsEnv
 from sb3_vib.features import ObservationLatentExtractor
 from sb3_vib.policies import VIBMetaSACCnnPolicy
@@ -112,7 +113,7 @@ def test_cnn_policy_acts_in_collection_as_predict_does():
     from tests.test_throughput_paths import act_matches_predict
 
     policy = _pixels_model().policy
-    assert policy.few_row_actor().features is not None
+    assert FewRowActor.copy_of(policy.actor).features is not None
     act_matches_predict(policy, np.stack([policy.observation_space.sample() for _ in range(3)]))
 
 

@@ -188,7 +188,7 @@ def act_matches_predict(policy, obs: np.ndarray) -> None:
     saved = (policy.latent, policy.latent_mean, policy.latent_var)
     z = th.randn(len(obs), policy.latent_dim)
     outputs = []
-    for actor in (None, policy.few_row_actor()):
+    for actor in (None, FewRowActor.copy_of(policy.actor)):
         th.manual_seed(5)
         outputs.append(policy.act(obs, z, actor))
     assert all(a is b for a, b in zip((policy.latent, policy.latent_mean, policy.latent_var), saved, strict=True))
@@ -209,7 +209,7 @@ def test_collection_act_paths_give_predicts_actions(activation):
 
 def test_few_row_actor_copies_the_weights_when_built_and_refuses_what_it_cannot_copy():
     policy = tiny_model().policy
-    actor = policy.few_row_actor()
+    actor = FewRowActor.copy_of(policy.actor)
     x = th.randn(4, policy.obs_dim + policy.latent_dim)
     th.manual_seed(0)
     before = actor.sample(x)
@@ -218,6 +218,7 @@ def test_few_row_actor_copies_the_weights_when_built_and_refuses_what_it_cannot_
     th.manual_seed(0)
     assert th.equal(actor.sample(x), before)
     th.manual_seed(0)
-    assert not th.allclose(policy.few_row_actor().sample(x), before)
+    assert not th.allclose(FewRowActor.copy_of(policy.actor).sample(x), before)
+    assert FewRowActor.copy_of(policy.critic) is None
     with pytest.raises(ValueError, match="without gSDE"):
         FewRowActor(policy.critic)
