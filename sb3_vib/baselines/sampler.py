@@ -193,7 +193,7 @@ class TaskSampler:
         if self._pending_seed is not None:
             self.env.seed(self._pending_seed)
             self._pending_seed = None
-        with self.env.not_recording():  # no context is read: the wrapper only sets the tasks here
+        with self.env.not_recording():  # the loop below steps the sub-envs past the wrapper: nothing to record
             obs = np.asarray(self.env.reset(), dtype=np.float32)
         steps = self.horizon
         n_envs = self.env.num_envs
