@@ -213,11 +213,12 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
         "",
         "## Runs",
         "",
-        "A run resumed across sessions (`table3.py --resume`) lists its segments' totals and its first command.",
+        "A run resumed across sessions (`table3.py --resume`) lists its segments' totals and its first command, "
+        "and each segment's env steps per second of wall time and seconds per iteration (its commit beside).",
         "",
         "| run | complete | segments | budget (min) | iterations (VIBMetaSAC: updates) | env steps | wall (s) "
-        "| load avg | command | machine | date | commit |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| per segment: env steps/s, s/iteration (commit) | load avg | command | machine | date | commit |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for env_id in sorted(runs):
         for method, method_runs in sorted(runs[env_id].items()):
@@ -226,8 +227,8 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
                 lines.append(
                     f"| {env_id} {method} seed {r['seed']} | {r.get('complete')} | {t['segments']} | "
                     f"{t['budget_minutes']} | {t['iterations']} | {t['env_steps']:,} | {t['wall_s']} | "
-                    f"{r.get('load_average_1_5_15_min', '—')} | `{r['command']}` | {r['machine']} | {r['date']} | "
-                    f"{r['commit'][:12]} |"
+                    f"{segment_rates(r)} | {r.get('load_average_1_5_15_min', '—')} | `{r['command']}` | "
+                    f"{r['machine']} | {r['date']} | {r['commit'][:12]} |"
                 )
     return "\n".join(lines) + "\n"
 
@@ -252,6 +253,20 @@ def run_totals(run: dict[str, Any]) -> dict[str, Any]:
         "env_steps": segments[-1]["env_steps_end"],
         "wall_s": round(sum(s["wall_s"] for s in segments), 1),
     }
+
+
+def segment_rates(run: dict[str, Any]) -> str:
+    """Each segment's env steps per wall second and wall seconds per iteration, with its commit ("—" for a run
+    without a ``segments`` list)."""
+    rates = []
+    for seg in run.get("segments") or []:
+        steps, iterations = (
+            seg["env_steps_end"] - seg["env_steps_start"],
+            seg["iterations_end"] - seg["iterations_start"],
+        )
+        per_iteration = f"{seg['wall_s'] / iterations:,.1f}" if iterations else "—"
+        rates.append(f"{steps / seg['wall_s']:,.0f}, {per_iteration} ({seg['commit'][:7]})")
+    return "; ".join(rates) or "—"
 
 
 def main() -> None:

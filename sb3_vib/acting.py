@@ -36,8 +36,8 @@ class FewRowActor:
             ]
             self.head_weight = th.cat([actor.mu.weight, actor.log_std.weight]).t().contiguous()
             self.head_bias = th.cat([actor.mu.bias, actor.log_std.bias])
-        extractor = actor.features_extractor
-        self.features = None if isinstance(extractor, FlattenExtractor) else (actor, extractor)
+        # the live actor, for its features extractor (None: a FlattenExtractor, a no-op on a flat [s, z] row)
+        self.features_actor = None if isinstance(actor.features_extractor, FlattenExtractor) else actor
         self.action_dim = actor.mu.out_features
 
     @classmethod
@@ -59,7 +59,8 @@ class FewRowActor:
     @th.no_grad()
     def sample(self, obs_z: th.Tensor) -> th.Tensor:
         """a ~ pi(.|s, z), squashed to [-1, 1], for rows ``[s, z]``."""
-        x = obs_z if self.features is None else self.features[0].extract_features(obs_z, self.features[1])
+        actor = self.features_actor
+        x = obs_z if actor is None else actor.extract_features(obs_z, actor.features_extractor)
         for layer in self.layers:
             x = th.addmm(layer[1], x, layer[0]) if isinstance(layer, tuple) else layer(x)
         out = th.addmm(self.head_bias, x, self.head_weight)

@@ -113,7 +113,7 @@ def test_cnn_policy_acts_in_collection_as_predict_does():
     from tests.test_throughput_paths import act_matches_predict
 
     policy = _pixels_model().policy
-    assert FewRowActor.copy_of(policy.actor).features is not None
+    assert FewRowActor.copy_of(policy.actor).features_actor is policy.actor
     act_matches_predict(policy, np.stack([policy.observation_space.sample() for _ in range(3)]))
 
 

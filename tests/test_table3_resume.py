@@ -141,3 +141,18 @@ def test_report_sums_a_runs_segments():
         "env_steps": 5,
         "wall_s": 9.0,
     }
+
+
+def test_report_gives_each_segments_rate_with_its_commit():
+    _table3()  # puts benchmarks/ on the path
+    report = importlib.import_module("table3_report")
+    first = {"env_steps_start": 0, "env_steps_end": 26_000, "iterations_start": 0, "iterations_end": 13}
+    second = {"env_steps_start": 26_000, "env_steps_end": 506_000, "iterations_start": 13, "iterations_end": 13}
+    run = {
+        "segments": [
+            {**first, "wall_s": 2000.0, "commit": "fd1f894e44f2"},
+            {**second, "wall_s": 4800.0, "commit": "f582975aaaa"},
+        ]
+    }
+    assert report.segment_rates(run) == "13, 153.8 (fd1f894); 100, — (f582975)"
+    assert report.segment_rates({"curve": []}) == "—"

@@ -7,6 +7,7 @@ from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_vib import MultiTaskVecEnv
+from tests.conftest import tiny_model
 
 
 def test_split_ids_and_task_assignment():
@@ -65,8 +66,6 @@ def test_nothing_is_recorded_while_not_recording_and_recording_resumes_at_reset(
 
 def test_learn_records_no_context_in_the_wrapper():
     """learn()'s collection keeps the context in the replay buffer only; the wrapper records again after it."""
-    from tests.conftest import tiny_model
-
     model = tiny_model()
     model.learn(60)
     env = model.task_env
