@@ -18,6 +18,8 @@ Definitions (written into table3.md):
 - Ratio (Section 4.2): a baseline's steps to its asymptote / the steps at which VIBMetaSAC's mean curve (PEARL
   protocol ``return``) first reaches that return. Also a lower bound when VIBMetaSAC reaches it at its first
   meta-test point; undefined when VIBMetaSAC never reaches it.
+- Beside it, the same ratio read from VIBMetaSAC's Algorithm 2 curve (``algorithm2_return``: the paper's
+  meta-test, z re-inferred after every episode, episode 3), dashed in the figures.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ PAPER_RATIO = {
 }
 BASELINES = ("MAML-TRPO", "ProMP", "RL2")
 OURS = "VIBMetaSAC"
+ALGORITHM2 = "algorithm2_return"  # VIBMetaSAC's second reading of each meta-test (pearl_curve.py writes both)
 PLATEAU_TOLERANCE = 0.05
 
 
@@ -105,7 +108,7 @@ def first_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> tuple[int
 
 def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Per method: seeds, curve, asymptote; per baseline: the ratio against VIBMetaSAC where it is defined."""
-    out: dict[str, Any] = {"methods": {}, "ratios": {}}
+    out: dict[str, Any] = {"methods": {}, "ratios": {}, "ratios_algorithm2": {}}
     for method, runs in env_runs.items():
         steps, mean, std = mean_curve(runs)
         record = {
@@ -120,18 +123,28 @@ def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         if method != OURS:
             record.update(asymptote(steps, mean))
         out["methods"][method] = record
-    ours = out["methods"].get(OURS)
+    if OURS not in env_runs:
+        return out
+    readings = {"ratios": mean_curve(env_runs[OURS])[:2]}
+    if has_algorithm2(env_runs[OURS]):
+        readings["ratios_algorithm2"] = mean_curve(env_runs[OURS], ALGORITHM2)[:2]
     for method in BASELINES:
         base = out["methods"].get(method)
-        if base is None or ours is None:
-            continue
-        steps = np.array([p["env_steps"] for p in ours["curve"]])
-        mean = np.array([p["return"] for p in ours["curve"]])
-        ours_steps, at_first = first_reach(steps, mean, base["asymptotic_return"])
-        ratio = None if ours_steps is None else base["steps_to_asymptote"] / ours_steps
-        lower = ratio is not None and (not base["plateaued"] or at_first)
-        out["ratios"][method] = {"ratio": ratio, "lower_bound": lower, "vib_steps": ours_steps}
+        for key, (steps, mean) in readings.items() if base is not None else ():
+            out[key][method] = section_4_2_ratio(base, steps, mean)
     return out
+
+
+def has_algorithm2(runs: list[dict[str, Any]]) -> bool:
+    return all(ALGORITHM2 in p for r in runs for p in r["curve"])
+
+
+def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
+    """A baseline's steps to its asymptote over the steps at which VIBMetaSAC's mean curve first reaches it."""
+    ours_steps, at_first = first_reach(steps, mean, base["asymptotic_return"])
+    ratio = None if ours_steps is None else base["steps_to_asymptote"] / ours_steps
+    lower = ratio is not None and (not base["plateaued"] or at_first)
+    return {"ratio": ratio, "lower_bound": lower, "vib_steps": ours_steps}
 
 
 def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
@@ -166,12 +179,23 @@ def plot_family(env_id: str, env_runs: dict[str, list[dict[str, Any]]], family: 
         steps, mean, std = mean_curve(runs)
         color = colors.get(method, "black")
         plot_band(ax, steps, mean, std, color, f"{method} ({len(runs)} seed{'s' * (len(runs) > 1)})")
+        if method == OURS and has_algorithm2(runs):
+            steps, mean, _ = mean_curve(runs, ALGORITHM2)
+            ax.plot(steps, mean, color=color, linestyle="--", linewidth=1.2, label=f"{method}, Algorithm 2 reading")
         if method in family["methods"] and "asymptotic_return" in family["methods"][method]:
             ax.axhline(family["methods"][method]["asymptotic_return"], color=color, linestyle=":", linewidth=1.5)
     ax.set_xscale("log")
     save_curve_figure(
         fig, ax, path, f"{env_id}: mean ± 1 std over seeds, asymptotes dotted", "meta-test return (held-out tasks)"
     )
+
+
+def _ratio_cell(r: dict[str, Any], has_ours: bool) -> str:
+    if not has_ours:
+        return "no VIBMetaSAC run"
+    if r.get("ratio") is None:
+        return "VIBMetaSAC does not reach it" if r else "—"
+    return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}"
 
 
 def _fmt(x: float | None, digits: int = 1) -> str:
@@ -187,27 +211,25 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
         __doc__.split("Definitions (written into table3.md):", 1)[1].strip(),
         "",
         "| family | method | seeds | meta-train env steps | asymptotic return | steps to asymptote | plateaued "
-        "| VIBMetaSAC steps to it | ratio (ours) | paper |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| VIBMetaSAC steps to it | ratio (ours) | Algorithm 2 reading: steps to it, ratio | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for env_id in FAMILIES + sorted(set(runs) - set(FAMILIES)):
         family = families.get(env_id)
         if family is None:
-            lines.append(f"| {env_id} | no runs yet | | | | | | | | ≈{PAPER_RATIO.get(env_id, '—')} |")
+            lines.append(f"| {env_id} | no runs yet | | | | | | | | | ≈{PAPER_RATIO.get(env_id, '—')} |")
             continue
         for method, rec in family["methods"].items():
             r = family["ratios"].get(method, {})
-            ratio = "—" if r.get("ratio") is None else (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}"
-            if method in BASELINES and OURS not in family["methods"]:
-                ratio = "no VIBMetaSAC run"
-            elif method in BASELINES and r.get("ratio") is None:
-                ratio = "VIBMetaSAC does not reach it"
+            ratio = _ratio_cell(r, OURS in family["methods"])
+            a2 = family["ratios_algorithm2"].get(method)
+            algorithm2 = "" if a2 is None else f"{_fmt(a2['vib_steps'], 0)}, {_ratio_cell(a2, True)}"
             paper = f"≈{PAPER_RATIO[env_id]}" if method in ("MAML-TRPO", "ProMP") and env_id in PAPER_RATIO else ""
             lines.append(
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps']:,} | "
                 f"{_fmt(rec.get('asymptotic_return'))} | {_fmt(rec.get('steps_to_asymptote'), 0)} | "
                 f"{'' if method == OURS else ('yes' if rec['plateaued'] else 'no')} | {_fmt(r.get('vib_steps'), 0)} | "
-                f"{ratio if method != OURS else ''} | {paper} |"
+                f"{ratio if method != OURS else ''} | {algorithm2} | {paper} |"
             )
     lines += [
         "",

@@ -328,6 +328,35 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     assert "times_vs_MAML-TRPO" not in merged["X-v0"] and merged["X-v0"]["times_vs_ProMP"] == 3
 
 
+def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_path, monkeypatch):
+    """PEARL's protocol (``return``) gives the headline ratio; the Algorithm 2 curve its own, beside it."""
+    import json
+    import sys
+
+    report = _report()
+    baseline = _run("ProMP", [10**k for k in range(1, 7)], [-100, -60, -41, -40, -40, -40])  # asymptote -40 at 1e4
+    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+    for point, algorithm2 in zip(ours["curve"], [-95, -70, -50, -40], strict=True):
+        point["algorithm2_return"] = algorithm2
+    family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [ours]})
+    assert family["ratios"]["ProMP"]["vib_steps"] == 400
+    assert family["ratios_algorithm2"]["ProMP"] == {"ratio": 10**4 / 800, "lower_bound": False, "vib_steps": 800}
+    without = _run("VIBMetaSAC", [100, 200], [-90, -30])  # an older run, PEARL's protocol only
+    assert report.family_results({"ProMP": [baseline], "VIBMetaSAC": [without]})["ratios_algorithm2"] == {}
+
+    runs_dir, out = tmp_path / "runs", tmp_path / "out"
+    runs_dir.mkdir()
+    meta = {"env_id": "X-v0", "command": "c", "machine": "m", "date": "d", "commit": "abc", "complete": False}
+    for run in (baseline, ours):
+        (runs_dir / f"X_{run['method']}_seed0.json").write_text(json.dumps({**run, **meta}))
+    monkeypatch.setattr(sys, "argv", ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out)])
+    report.main()
+    assert (
+        "| X-v0 | ProMP | 1 | 1,000,000 | -40.0 | 10,000 | yes | 400 | 25.0 | 800, 12.5 |"
+        in (out / "table3.md").read_text()
+    )
+
+
 def test_report_writes_a_row_and_a_figure_for_a_family_with_vibmetasac_runs_only(tmp_path, monkeypatch):
     """Partial data: a finished seed beside one still running (a shorter curve), and a family with one point."""
     import json
