@@ -128,10 +128,9 @@ def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     readings = {"ratios": mean_curve(env_runs[OURS])[:2]}
     if has_algorithm2(env_runs[OURS]):
         readings["ratios_algorithm2"] = mean_curve(env_runs[OURS], ALGORITHM2)[:2]
-    for method in BASELINES:
-        base = out["methods"].get(method)
-        for key, (steps, mean) in readings.items() if base is not None else ():
-            out[key][method] = section_4_2_ratio(base, steps, mean)
+    for method in (m for m in BASELINES if m in out["methods"]):
+        for key, (steps, mean) in readings.items():
+            out[key][method] = section_4_2_ratio(out["methods"][method], steps, mean)
     return out
 
 
