@@ -47,7 +47,8 @@ def test_schedule_collects_every_train_task_then_iterations():
 
 def test_vec_env_with_spare_sub_envs_stores_only_active_tasks():
     env = make_vec_env("PointGoal-v0", n_envs=4)
-    model = tiny_model(env, tasks_per_iteration=2, n_train_tasks=6)
+    with pytest.warns(UserWarning, match="n_envs=4 exceeds tasks_per_iteration=2"):  # the user is told, up front
+        model = tiny_model(env, tasks_per_iteration=2, n_train_tasks=6)
     model.learn(600)
     buffer = model.replay_buffer
     assert buffer.sizes.sum() == model.num_timesteps  # the spare sub-envs ran, but stored and counted nothing
