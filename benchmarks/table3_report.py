@@ -122,20 +122,26 @@ def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         }
         if method != OURS:
             record.update(asymptote(steps, mean))
+        elif all(ALGORITHM2 in p for r in runs for p in r["curve"]):
+            a2_steps, a2_mean, _ = mean_curve(runs, ALGORITHM2)
+            record["algorithm2_curve"] = [
+                {"env_steps": int(s), "return": float(m)} for s, m in zip(a2_steps, a2_mean, strict=True)
+            ]
         out["methods"][method] = record
-    if OURS not in env_runs:
+    ours = out["methods"].get(OURS)
+    if ours is None:
         return out
-    readings = {"ratios": mean_curve(env_runs[OURS])[:2]}
-    if has_algorithm2(env_runs[OURS]):
-        readings["ratios_algorithm2"] = mean_curve(env_runs[OURS], ALGORITHM2)[:2]
+    readings = {"ratios": ours["curve"], "ratios_algorithm2": ours.get("algorithm2_curve")}
     for method in (m for m in BASELINES if m in out["methods"]):
-        for key, (steps, mean) in readings.items():
-            out[key][method] = section_4_2_ratio(out["methods"][method], steps, mean)
+        for key, curve in readings.items():
+            if curve is not None:
+                out[key][method] = section_4_2_ratio(out["methods"][method], *curve_arrays(curve))
     return out
 
 
-def has_algorithm2(runs: list[dict[str, Any]]) -> bool:
-    return all(ALGORITHM2 in p for r in runs for p in r["curve"])
+def curve_arrays(curve: list[dict[str, Any]], key: str = "return") -> tuple[np.ndarray, np.ndarray]:
+    """(env steps, ``key``) of a mean curve as family_results records it."""
+    return np.array([p["env_steps"] for p in curve], float), np.array([p[key] for p in curve], float)
 
 
 def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
@@ -171,29 +177,35 @@ def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
         update_summary(env_id, entries, path, drop)
 
 
-def plot_family(env_id: str, env_runs: dict[str, list[dict[str, Any]]], family: dict[str, Any], path: Path) -> None:
+def plot_family(env_id: str, family: dict[str, Any], path: Path) -> None:
     fig, ax = curve_figure()
     colors = {"VIBMetaSAC": "tab:red", "MAML-TRPO": "tab:blue", "ProMP": "tab:green", "RL2": "tab:purple"}
-    for method, runs in env_runs.items():
-        steps, mean, std = mean_curve(runs)
-        color = colors.get(method, "black")
-        plot_band(ax, steps, mean, std, color, f"{method} ({len(runs)} seed{'s' * (len(runs) > 1)})")
-        if method == OURS and has_algorithm2(runs):
-            steps, mean, _ = mean_curve(runs, ALGORITHM2)
-            ax.plot(steps, mean, color=color, linestyle="--", linewidth=1.2, label=f"{method}, Algorithm 2 reading")
-        if method in family["methods"] and "asymptotic_return" in family["methods"][method]:
-            ax.axhline(family["methods"][method]["asymptotic_return"], color=color, linestyle=":", linewidth=1.5)
+    for method, rec in family["methods"].items():
+        (steps, mean), std = curve_arrays(rec["curve"]), curve_arrays(rec["curve"], "std")[1]
+        color, n = colors.get(method, "black"), len(rec["seeds"])
+        plot_band(ax, steps, mean, std, color, f"{method} ({n} seed{'s' * (n > 1)})")
+        if "algorithm2_curve" in rec:
+            ax.plot(
+                *curve_arrays(rec["algorithm2_curve"]),
+                color=color,
+                linestyle="--",
+                linewidth=1.2,
+                label=f"{method}, Algorithm 2 reading",
+            )
+        if "asymptotic_return" in rec:
+            ax.axhline(rec["asymptotic_return"], color=color, linestyle=":", linewidth=1.5)
     ax.set_xscale("log")
     save_curve_figure(
         fig, ax, path, f"{env_id}: mean ± 1 std over seeds, asymptotes dotted", "meta-test return (held-out tasks)"
     )
 
 
-def _ratio_cell(r: dict[str, Any], has_ours: bool) -> str:
-    if not has_ours:
+def _ratio_cell(r: dict[str, Any] | None) -> str:
+    """A baseline's ratio cell (``r`` None: the family has no VIBMetaSAC run)."""
+    if r is None:
         return "no VIBMetaSAC run"
-    if r.get("ratio") is None:
-        return "VIBMetaSAC does not reach it" if r else "—"
+    if r["ratio"] is None:
+        return "VIBMetaSAC does not reach it"
     return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}"
 
 
@@ -220,15 +232,15 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
             continue
         for method, rec in family["methods"].items():
             r = family["ratios"].get(method, {})
-            ratio = _ratio_cell(r, OURS in family["methods"])
+            ratio = "" if method == OURS else _ratio_cell(family["ratios"].get(method))
             a2 = family["ratios_algorithm2"].get(method)
-            algorithm2 = "" if a2 is None else f"{_fmt(a2['vib_steps'], 0)}, {_ratio_cell(a2, True)}"
+            algorithm2 = "" if a2 is None else f"{_fmt(a2['vib_steps'], 0)}, {_ratio_cell(a2)}"
             paper = f"≈{PAPER_RATIO[env_id]}" if method in ("MAML-TRPO", "ProMP") and env_id in PAPER_RATIO else ""
             lines.append(
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps']:,} | "
                 f"{_fmt(rec.get('asymptotic_return'))} | {_fmt(rec.get('steps_to_asymptote'), 0)} | "
                 f"{'' if method == OURS else ('yes' if rec['plateaued'] else 'no')} | {_fmt(r.get('vib_steps'), 0)} | "
-                f"{ratio if method != OURS else ''} | {algorithm2} | {paper} |"
+                f"{ratio} | {algorithm2} | {paper} |"
             )
     lines += [
         "",
@@ -301,7 +313,7 @@ def main() -> None:
     families = {env_id: family_results(env_runs) for env_id, env_runs in runs.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     for env_id, family in families.items():
-        plot_family(env_id, runs[env_id], family, args.out / f"table3_{env_id.removesuffix('-v0')}.png")
+        plot_family(env_id, family, args.out / f"table3_{env_id.removesuffix('-v0')}.png")
         merge_summary(args.out / "summary.json", env_id, family)
     text = markdown(runs, families, command)
     if args.notes is not None:
