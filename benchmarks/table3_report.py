@@ -17,7 +17,9 @@ Definitions (written into table3.md):
   (asymptote minus first point); else its asymptote is not reached yet and the ratio is marked a lower bound.
 - Ratio (Section 4.2): a baseline's steps to its asymptote / the steps at which VIBMetaSAC's mean curve (PEARL
   protocol ``return``) first reaches that return. Also a lower bound when VIBMetaSAC reaches it at its first
-  meta-test point; undefined when VIBMetaSAC never reaches it.
+  meta-test point, marked "at VIBMetaSAC's first meta-test" (summary.json: ``times_at_first_meta_test`` lists those
+  baselines): such a bound compares the baseline's asymptote with VIBMetaSAC's starting level, not with anything
+  VIBMetaSAC learned; undefined when VIBMetaSAC never reaches it.
 - Beside it, the same ratio read from VIBMetaSAC's Algorithm 2 curve (``algorithm2_return``: the paper's
   meta-test, z re-inferred after every episode, episode 3), dashed in the figures.
 """
@@ -149,7 +151,7 @@ def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray)
     ours_steps, at_first = first_reach(steps, mean, base["asymptotic_return"])
     ratio = None if ours_steps is None else base["steps_to_asymptote"] / ours_steps
     lower = ratio is not None and (not base["plateaued"] or at_first)
-    return {"ratio": ratio, "lower_bound": lower, "vib_steps": ours_steps}
+    return {"ratio": ratio, "lower_bound": lower, "vib_steps": ours_steps, "at_first_meta_test": at_first}
 
 
 def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
@@ -164,15 +166,19 @@ def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
             seeds = entries[method]["seeds"]
             entries[method]["seeds"] = len(seeds) if isinstance(seeds, list) else seeds  # n, as VIBMetaSAC's
     present = [m for m in BASELINES if m in family["methods"]]  # a baseline without runs here keeps its keys
-    lower = False
+    lower, at_first = False, []
     for method in present:
         ratio = family["ratios"].get(method, {}).get("ratio")
         if ratio is not None:
             entries[f"times_vs_{method}"] = ratio
             lower = lower or family["ratios"][method]["lower_bound"]
+            at_first += [method] * family["ratios"][method]["at_first_meta_test"]
     if lower:
         entries["times_lower_bound"] = True
-    drop = tuple(f"times_vs_{m}" for m in present) + (("times_lower_bound",) if present else ())
+    if at_first:
+        entries["times_at_first_meta_test"] = at_first
+    family_keys = ("times_lower_bound", "times_at_first_meta_test")
+    drop = tuple(f"times_vs_{m}" for m in present) + (family_keys if present else ())
     if entries or drop:
         update_summary(env_id, entries, path, drop)
 
@@ -206,7 +212,8 @@ def _ratio_cell(r: dict[str, Any] | None) -> str:
         return "no VIBMetaSAC run"
     if r["ratio"] is None:
         return "VIBMetaSAC does not reach it"
-    return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}"
+    first = " (at VIBMetaSAC's first meta-test)" if r["at_first_meta_test"] else ""
+    return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}{first}"
 
 
 def _fmt(x: float | None, digits: int = 1) -> str:

@@ -309,7 +309,12 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [ours]})
     assert family["methods"]["ProMP"]["asymptotic_return"] == -40
     assert family["methods"]["ProMP"]["plateaued"]
-    assert family["ratios"]["ProMP"] == {"ratio": 10**7 / 400, "lower_bound": False, "vib_steps": 400}
+    assert family["ratios"]["ProMP"] == {
+        "ratio": 10**7 / 400,
+        "lower_bound": False,
+        "vib_steps": 400,
+        "at_first_meta_test": False,
+    }
 
     rising = _run("MAML-TRPO", steps, [-100, -90, -80, -70, -60, -50, -40, -30, -20, -10])  # no plateau
     family = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [ours]})
@@ -317,7 +322,12 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     assert family["ratios"]["MAML-TRPO"]["ratio"] is None  # ours never reaches -15
     better = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -10])
     ratio = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [better]})["ratios"]["MAML-TRPO"]
-    assert ratio == {"ratio": 10**10 / 800, "lower_bound": True, "vib_steps": 800}  # the asymptote is not reached
+    assert ratio["ratio"] == 10**10 / 800 and ratio["lower_bound"]  # the asymptote is not reached
+    assert not ratio["at_first_meta_test"]
+    low = _run("ProMP", steps, [-200, -180, -160, -150, -150, -150, -150, -150, -150, -150])  # below ours at once
+    ratio = report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]})["ratios"]["ProMP"]
+    assert ratio["vib_steps"] == 100 and ratio["lower_bound"] and ratio["at_first_meta_test"]  # a starting level
+    assert report._ratio_cell(ratio) == ">= 100.0 (at VIBMetaSAC's first meta-test)"
 
     summary = tmp_path / "summary.json"
     summary.write_text('{"X-v0": {"VIBMetaSAC": {"kept": 1}, "times_vs_ProMP": 3}, "Y-v0": {"kept": 2}}')
@@ -326,6 +336,9 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     assert merged["Y-v0"] == {"kept": 2} and merged["X-v0"]["VIBMetaSAC"] == {"kept": 1}
     assert merged["X-v0"]["MAML-TRPO"]["asymptotic_return"] == -15
     assert "times_vs_MAML-TRPO" not in merged["X-v0"] and merged["X-v0"]["times_vs_ProMP"] == 3
+    report.merge_summary(summary, "Z-v0", report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]}))
+    merged = __import__("json").loads(summary.read_text())
+    assert merged["Z-v0"]["times_at_first_meta_test"] == ["ProMP"] and merged["Z-v0"]["times_lower_bound"]
 
 
 def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_path, monkeypatch):
@@ -340,7 +353,12 @@ def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_
         point["algorithm2_return"] = algorithm2
     family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [ours]})
     assert family["ratios"]["ProMP"]["vib_steps"] == 400
-    assert family["ratios_algorithm2"]["ProMP"] == {"ratio": 10**4 / 800, "lower_bound": False, "vib_steps": 800}
+    assert family["ratios_algorithm2"]["ProMP"] == {
+        "ratio": 10**4 / 800,
+        "lower_bound": False,
+        "vib_steps": 800,
+        "at_first_meta_test": False,
+    }
     without = _run("VIBMetaSAC", [100, 200], [-90, -30])  # an older run, PEARL's protocol only
     assert report.family_results({"ProMP": [baseline], "VIBMetaSAC": [without]})["ratios_algorithm2"] == {}
 
