@@ -172,7 +172,8 @@ def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
         if ratio is not None:
             entries[f"times_vs_{method}"] = ratio
             lower = lower or family["ratios"][method]["lower_bound"]
-            at_first += [method] * family["ratios"][method]["at_first_meta_test"]
+            if family["ratios"][method]["at_first_meta_test"]:
+                at_first.append(method)
     if lower:
         entries["times_lower_bound"] = True
     if at_first:
