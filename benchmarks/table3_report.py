@@ -239,15 +239,16 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
             lines.append(f"| {env_id} | no runs yet | | | | | | | | | ≈{PAPER_RATIO.get(env_id, '—')} |")
             continue
         for method, rec in family["methods"].items():
-            r = family["ratios"].get(method, {})
-            ratio = "" if method == OURS else _ratio_cell(family["ratios"].get(method))
+            r = family["ratios"].get(method)
+            ratio = "" if method == OURS else _ratio_cell(r)
+            vib_steps = _fmt(None if r is None else r["vib_steps"], 0)
             a2 = family["ratios_algorithm2"].get(method)
             algorithm2 = "" if a2 is None else f"{_fmt(a2['vib_steps'], 0)}, {_ratio_cell(a2)}"
             paper = f"≈{PAPER_RATIO[env_id]}" if method in ("MAML-TRPO", "ProMP") and env_id in PAPER_RATIO else ""
             lines.append(
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps']:,} | "
                 f"{_fmt(rec.get('asymptotic_return'))} | {_fmt(rec.get('steps_to_asymptote'), 0)} | "
-                f"{'' if method == OURS else ('yes' if rec['plateaued'] else 'no')} | {_fmt(r.get('vib_steps'), 0)} | "
+                f"{'' if method == OURS else ('yes' if rec['plateaued'] else 'no')} | {vib_steps} | "
                 f"{ratio} | {algorithm2} | {paper} |"
             )
     lines += [
