@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib.baselines import MAMLTRPO, ProMP, TaskSampler
@@ -157,6 +158,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(1)
+    # and one thread for numpy / scipy's BLAS (the baseline fits' Cholesky): with two threads on a 2-core machine
+    # whose other core runs a job, a 700 x 700 factorisation (HumanoidDir's features) took 3-8 s instead of 0.2 s
+    threadpool_limits(1)
     np.random.seed(args.seed)
     deadline = time.time() + 60 * args.budget_minutes
     header = {"method": args.method, "env_id": args.env, "seed": args.seed, "config": config_of(args)}

@@ -13,7 +13,7 @@ from torch.func import functional_call, hessian, jacrev
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib.baselines import MAMLTRPO, ProMP, TaskSampler
 from sb3_vib.baselines.meta import MetaBatch, MetaPolicyGradient
-from sb3_vib.baselines.policy import GaussianMLPPolicy, Params, gaussian_log_prob
+from sb3_vib.baselines.policy import GaussianMLPPolicy, LinearFeatureBaseline, Params, gaussian_log_prob
 from sb3_vib.baselines.sampler import TaskBatch
 from tests.test_collection import EpisodeTaskEnv
 
@@ -196,6 +196,26 @@ def test_sampler_steps_only_the_sub_envs_inside_their_episode():
             assert (e.mask[:-1] >= e.mask[1:]).all() and (e.rewards[~e.mask] == 0).all()
     finally:
         gym.registry.pop("Sb3VibTestRandomLength-v0")
+
+
+def test_linear_feature_baseline_is_the_damped_least_squares_fit_when_features_outnumber_steps():
+    """As on HumanoidDir (348-dim observations, 700 features, a few hundred steps a task, always-zero entries):
+    the Cholesky solve gives the predictions of the damped normal equations solved by lstsq, and a Gram matrix
+    that is not positive definite for any damping leaves the baseline unfitted (zeros), not NaN."""
+    rng = np.random.default_rng(0)
+    obs, mask = rng.normal(size=(30, 6, 100)), np.ones((30, 6), bool)
+    obs[..., :5], mask[20:, :3] = 0.0, False  # always-zero entries; 3 episodes end early: 150 steps, 204 features
+    returns = rng.normal(size=(30, 6)) * mask
+    baseline = LinearFeatureBaseline()
+    baseline.fit(obs, returns, mask)
+    feats = LinearFeatureBaseline.features(obs)[mask]
+    damped = feats.T @ feats + baseline.reg_coeff * np.eye(feats.shape[1])
+    reference = np.linalg.lstsq(damped, feats.T @ returns[mask], rcond=None)[0]
+    np.testing.assert_allclose(baseline.predict(obs)[mask], feats @ reference, atol=1e-6)
+    assert np.abs(baseline.predict(obs)[mask] - returns[mask]).mean() < np.abs(returns[mask]).mean()  # it fits
+    negative = LinearFeatureBaseline(reg_coeff=-1e6)  # gram - 1e6 I, ..., gram - 1e10 I: never positive definite
+    negative.fit(obs, returns, mask)
+    assert negative.coeffs is None and (negative.predict(obs) == 0).all()
 
 
 @pytest.mark.parametrize("kind", ["log_likelihood", "likelihood_ratio"])

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 import torch
 from torch import nn
 from torch.func import functional_call
@@ -87,7 +88,8 @@ def gaussian_kl(mean_p: torch.Tensor, log_std_p: torch.Tensor, mean_q: torch.Ten
 class LinearFeatureBaseline:
     """Duan et al.'s linear-feature value baseline, fitted by damped least squares on one task's episodes.
 
-    :param reg_coeff: ridge coefficient; multiplied by 10 (up to 5 times) while the solution is not finite
+    :param reg_coeff: ridge coefficient; multiplied by 10 (up to 5 times) while the damped Gram matrix is not
+        positive definite or the solution not finite (after 5 failures the baseline stays unfitted: zeros)
     """
 
     def __init__(self, reg_coeff: float = 1e-5):
@@ -107,10 +109,15 @@ class LinearFeatureBaseline:
         target = returns[mask]
         gram, rhs = feats.T @ feats, feats.T @ target
         reg = self.reg_coeff
+        self.coeffs = None
         for _ in range(5):
-            self.coeffs = np.linalg.lstsq(gram + reg * np.eye(len(gram)), rhs, rcond=None)[0]
-            if np.all(np.isfinite(self.coeffs)):
-                break
+            try:  # gram + reg I is symmetric positive definite: a Cholesky solve, ~10x faster than lstsq's SVD
+                coeffs = scipy.linalg.cho_solve(scipy.linalg.cho_factor(gram + reg * np.eye(len(gram))), rhs)
+            except np.linalg.LinAlgError:
+                coeffs = None
+            if coeffs is not None and np.all(np.isfinite(coeffs)):
+                self.coeffs = coeffs
+                return
             reg *= 10
 
     def predict(self, obs: np.ndarray) -> np.ndarray:
