@@ -158,8 +158,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(1)
-    # and one thread for numpy / scipy's BLAS (the baseline fits' Cholesky): with two threads on a 2-core machine
-    # whose other core runs a job, a 700 x 700 factorisation (HumanoidDir's features) took 3-8 s instead of 0.2 s
+    # and one thread for numpy / scipy's BLAS (the baseline fits): two threads on a 2-core machine whose other core
+    # runs a job made ProMP's HumanoidDir iterations ~4x slower (results/table3_notes.md, "The baseline fit ...")
     threadpool_limits(1)
     np.random.seed(args.seed)
     deadline = time.time() + 60 * args.budget_minutes
