@@ -110,3 +110,16 @@ def meta_config(env_id: str) -> dict[str, Any]:
     if env_id not in META_CONFIGS:
         raise KeyError(f"No CPU meta-training config for {env_id!r}; configs exist for {', '.join(META_CONFIGS)}.")
     return copy.deepcopy(META_CONFIGS[env_id])
+
+
+def pearl_config(env_id: str) -> dict[str, Any]:
+    """``meta_config(env_id)`` with PEARL's preset instead of the CPU-scaled kwargs: PEARL's nets (VIBMetaSAC's
+    defaults), batches, replay size and updates per iteration, for a GPU or a bigger machine (the sub-envs stay).
+
+    :raises KeyError: for a family without a config; the message lists those with one
+    """
+    config = meta_config(env_id)
+    kwargs = get_preset(env_id)
+    kwargs.pop("n_timesteps")  # PEARL's budget: pass it as pearl_curve.py --env-steps
+    config["meta_kwargs"] = kwargs
+    return config

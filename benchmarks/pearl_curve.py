@@ -17,7 +17,12 @@ The config is the family's in ``benchmarks/meta_configs.py`` (PEARL's config for
 to one CPU core; the sample-efficiency benchmark runs the same); ``--gradient-steps`` changes the updates per
 iteration and ``--meta-kwargs`` any other VIBMetaSAC argument (both are recorded in the JSON's ``config``). What a
 family costs per env step and per update here, and the budgets that follow, are in
-``benchmarks/results/table3_notes.md``.
+``benchmarks/results/table3_notes.md``. ``--config pearl`` takes the family's PEARL preset instead
+(``sb3_vib.envs.presets``: PEARL's nets, batches and updates per iteration) and ``--device cuda`` puts the networks
+on a GPU: the paper's scale on a bigger machine, e.g. PEARL's humanoid-dir budget::
+
+    python benchmarks/pearl_curve.py --env HumanoidDir-v0 --config pearl --device cuda --env-steps 2700000 \
+        --eval-every 100000 --budget-minutes 2880
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from meta_configs import META_CONFIGS, meta_config
+from meta_configs import META_CONFIGS, meta_config, pearl_config
 from sample_efficiency import machine
 from table3_record import run_path
 
@@ -113,23 +118,36 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-every", type=int, default=40_000, help="env steps between meta-tests")
     parser.add_argument("--gradient-steps", type=int, default=None, help="updates per iteration (config's)")
     parser.add_argument("--meta-kwargs", type=json.loads, default={}, help="JSON overrides of VIBMetaSAC kwargs")
+    parser.add_argument(
+        "--config",
+        choices=("cpu", "pearl"),
+        default="cpu",
+        help="cpu: benchmarks/meta_configs.py's CPU-scaled config; pearl: the family's PEARL preset (a GPU's sizes)",
+    )
+    parser.add_argument("--device", default="cpu", help="torch device of the networks (e.g. cuda)")
     parser.add_argument("--models", type=Path, default=Path("pearl_curve_models"), help="folder for the final .zip")
     parser.add_argument("--runs-dir", type=Path, default=RESULTS, help="folder of the run JSON")
     args = parser.parse_args(argv)
     th.set_num_threads(1)
-    cfg = meta_config(args.env)
+    cfg = meta_config(args.env) if args.config == "cpu" else pearl_config(args.env)
     kwargs = cfg["meta_kwargs"]
     kwargs.update(args.meta_kwargs)
     if args.gradient_steps is not None:
         kwargs["gradient_steps"] = args.gradient_steps
     env = make_vec_env(args.env, n_envs=cfg["n_envs"], seed=args.seed)
-    model = VIBMetaSAC("MlpPolicy", env, seed=args.seed, device="cpu", **copy.deepcopy(kwargs))
+    model = VIBMetaSAC("MlpPolicy", env, seed=args.seed, device=args.device, **copy.deepcopy(kwargs))
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     record: dict[str, Any] = {
         "method": "VIBMetaSAC",
         "env_id": args.env,
         "seed": args.seed,
-        "config": {**kwargs, "n_envs": cfg["n_envs"], "n_eval_envs": cfg["n_eval_envs"]},
+        "config": {
+            **kwargs,
+            "n_envs": cfg["n_envs"],
+            "n_eval_envs": cfg["n_eval_envs"],
+            "device": args.device,
+            "config_name": args.config,
+        },
         "protocol": "return: PEARL's (mean over test tasks of episode 3 after 2 exploration episodes on the prior); "
         "algorithm2_return: the paper's Algorithm 2 (episode 3, z re-inferred after every episode)",
         "command": "python benchmarks/pearl_curve.py " + shlex.join(sys.argv[1:] if argv is None else argv),

@@ -80,8 +80,12 @@ def plot(env_id: str, steps: np.ndarray, curves: dict[str, np.ndarray], path: Pa
 
 
 def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: np.ndarray, a2: np.ndarray) -> str:
-    cfg = runs[0]["config"]
-    arch = cfg.get("policy_kwargs", {})
+    cfg = {**runs[0]["config"], **runs[0]["config"].get("policy_kwargs", {})}
+    source = "PEARL's preset" if cfg.get("config_name") == "pearl" else "benchmarks/meta_configs.py's"
+
+    def value(key: str) -> Any:  # a key the config leaves to VIBMetaSAC's default (the PEARL preset does)
+        return cfg.get(key, "default")
+
     lines = [
         f"# VIBMetaSAC on {env_id}: meta-training curve, PEARL's protocol beside Algorithm 2",
         "",
@@ -91,12 +95,12 @@ def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: 
         + "; ".join(f"seed {r['seed']}: {r['machine']}" for r in runs)
         + ". Runs side by side, one core each, sharing the 2 cores with other jobs.",
         "",
-        f"Config (benchmarks/meta_configs.py's for {env_id}): nets {arch.get('net_arch')}, encoder "
-        f"{arch.get('encoder_net_arch')}, meta-batch {cfg['meta_batch_size']} x batch {cfg['batch_size']}, "
+        f"Config ({source} for {env_id}): nets {value('net_arch')}, encoder "
+        f"{value('encoder_net_arch')}, meta-batch {cfg['meta_batch_size']} x batch {value('batch_size')}, "
         f"{cfg['gradient_steps']} updates per iteration of {cfg['tasks_per_iteration']} tasks x "
         f"({cfg['prior_steps']} prior + {cfg.get('posterior_context_steps', 0)} posterior-context + "
         f"{cfg['posterior_steps']} posterior steps), initial {cfg['initial_steps_per_task']} steps per train task, "
-        f"lr {cfg['learning_rate']}.",
+        f"lr {value('learning_rate')}; device {cfg.get('device', 'cpu')}.",  # runs before --device: the CPU
         "",
         f"Protocols, on the {cfg['n_test_tasks']} test tasks ({TEST_TASKS.get(env_id, 'held out')}), 3 episodes "
         "each: **PEARL** = "

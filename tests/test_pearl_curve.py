@@ -84,3 +84,29 @@ def test_pearl_curve_runs_an_iteration_of_the_family_config(env_id, tmp_path):
     assert steps[0] >= first and steps[-1] == record["train"]["env_steps"]
     assert all(np.isfinite([p["return"], p["algorithm2_return"]]).all() for p in record["curve"])
     assert (tmp_path / f"vibmeta_{env_id}_seed0.zip").exists()
+
+
+@pytest.mark.slow
+def test_pearl_config_is_the_family_preset_for_a_bigger_machine_and_its_run_reports(tmp_path):
+    """``--config pearl``: PEARL's preset (VIBMetaSAC's default nets and batches), recorded as such, and the curve
+    report renders a run whose config leaves keys to VIBMetaSAC's defaults."""
+    configs = _benchmark("meta_configs")
+    pearl = configs.pearl_config("HumanoidDir-v0")
+    preset = get_preset("HumanoidDir-v0")
+    assert pearl["meta_kwargs"] == {k: v for k, v in preset.items() if k != "n_timesteps"}
+    assert pearl["n_envs"] == configs.meta_config("HumanoidDir-v0")["n_envs"]
+    overrides = {**TINY_SCHEDULE, "n_test_tasks": 5, "buffer_size": 200}
+    budget = 100 * 30 + 5 * 60  # PEARL's 100 cheetah-vel train tasks' initial collection and one iteration
+    argv = ["--env", "HalfCheetahVel-v0", "--config", "pearl", "--env-steps", str(budget), "--eval-every", "10000"]
+    argv += ["--meta-kwargs", json.dumps(overrides), "--runs-dir", str(tmp_path), "--models", str(tmp_path)]
+    _benchmark("pearl_curve").main(argv)
+    record = json.loads(next(tmp_path.glob("*_VIBMetaSAC_seed0.json")).read_text())
+    assert record["config"]["config_name"] == "pearl" and record["config"]["device"] == "cpu"
+    assert record["config"]["meta_batch_size"] == get_preset("HalfCheetahVel-v0")["meta_batch_size"]
+    assert "policy_kwargs" not in record["config"] and record["complete"]
+    report = _benchmark("pearl_curve_report")
+    steps, pearl_curve = report.seed_curves([record], "return")
+    text = report.markdown(
+        "HalfCheetahVel-v0", [record], steps, pearl_curve, report.seed_curves([record], "algorithm2_return")[1]
+    )
+    assert "Config (PEARL's preset for HalfCheetahVel-v0): nets default" in text and "batch default" in text
