@@ -111,7 +111,7 @@ class LinearFeatureBaseline:
         reg = self.reg_coeff
         self.coeffs = None
         for _ in range(5):
-            try:  # gram + reg I is symmetric positive definite: a Cholesky solve, ~10x faster than lstsq's SVD
+            try:  # gram + reg I is symmetric positive definite: a Cholesky solve, several times faster than lstsq
                 coeffs = scipy.linalg.cho_solve(scipy.linalg.cho_factor(gram + reg * np.eye(len(gram))), rhs)
             except np.linalg.LinAlgError:
                 coeffs = None
