@@ -56,10 +56,17 @@ from typing import Any
 from sb3_vib.envs.presets import HALFCHEETAHVEL_CPU, get_preset, pointgoal_cpu_kwargs
 
 
-def cpu_scaled(env_id: str, **family: Any) -> dict[str, Any]:
-    """The family's PEARL preset with the HalfCheetahVel CPU scaling, then ``family``'s own scaled values."""
+def pearl_kwargs(env_id: str) -> dict[str, Any]:
+    """The family's PEARL preset as VIBMetaSAC kwargs (its budget ``n_timesteps`` dropped: pass it as
+    ``pearl_curve.py --env-steps``)."""
     kwargs = get_preset(env_id)
     kwargs.pop("n_timesteps")
+    return kwargs
+
+
+def cpu_scaled(env_id: str, **family: Any) -> dict[str, Any]:
+    """The family's PEARL preset with the HalfCheetahVel CPU scaling, then ``family``'s own scaled values."""
+    kwargs = pearl_kwargs(env_id)
     kwargs.update(copy.deepcopy(HALFCHEETAHVEL_CPU))
     kwargs.update(family)
     return kwargs
@@ -119,7 +126,5 @@ def pearl_config(env_id: str) -> dict[str, Any]:
     :raises KeyError: for a family without a config; the message lists those with one
     """
     config = meta_config(env_id)
-    kwargs = get_preset(env_id)
-    kwargs.pop("n_timesteps")  # PEARL's budget: pass it as pearl_curve.py --env-steps
-    config["meta_kwargs"] = kwargs
+    config["meta_kwargs"] = pearl_kwargs(env_id)
     return config

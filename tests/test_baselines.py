@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from types import SimpleNamespace
 
 import gymnasium as gym
@@ -352,12 +353,12 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     summary = tmp_path / "summary.json"
     summary.write_text('{"X-v0": {"VIBMetaSAC": {"kept": 1}, "times_vs_ProMP": 3}, "Y-v0": {"kept": 2}}')
     report.merge_summary(summary, "X-v0", family)
-    merged = __import__("json").loads(summary.read_text())
+    merged = json.loads(summary.read_text())
     assert merged["Y-v0"] == {"kept": 2} and merged["X-v0"]["VIBMetaSAC"] == {"kept": 1}
     assert merged["X-v0"]["MAML-TRPO"]["asymptotic_return"] == -15
     assert "times_vs_MAML-TRPO" not in merged["X-v0"] and merged["X-v0"]["times_vs_ProMP"] == 3
     report.merge_summary(summary, "Z-v0", report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]}))
-    merged = __import__("json").loads(summary.read_text())
+    merged = json.loads(summary.read_text())
     assert merged["Z-v0"]["times_at_first_meta_test"] == ["ProMP"] and merged["Z-v0"]["times_lower_bound"]
 
 

@@ -96,13 +96,14 @@ def test_pearl_config_is_the_family_preset_for_a_bigger_machine_and_its_run_repo
     assert pearl["meta_kwargs"] == {k: v for k, v in preset.items() if k != "n_timesteps"}
     assert pearl["n_envs"] == configs.meta_config("HumanoidDir-v0")["n_envs"]
     overrides = {**TINY_SCHEDULE, "n_test_tasks": 5, "buffer_size": 200}
-    budget = 100 * 30 + 5 * 60  # PEARL's 100 cheetah-vel train tasks' initial collection and one iteration
+    cheetah = get_preset("HalfCheetahVel-v0")  # the initial collection on PEARL's train tasks and one iteration
+    budget = cheetah["n_train_tasks"] * TINY_SCHEDULE["initial_steps_per_task"] + cheetah["tasks_per_iteration"] * 60
     argv = ["--env", "HalfCheetahVel-v0", "--config", "pearl", "--env-steps", str(budget), "--eval-every", "10000"]
     argv += ["--meta-kwargs", json.dumps(overrides), "--runs-dir", str(tmp_path), "--models", str(tmp_path)]
     _benchmark("pearl_curve").main(argv)
     record = json.loads(next(tmp_path.glob("*_VIBMetaSAC_seed0.json")).read_text())
     assert record["config"]["config_name"] == "pearl" and record["config"]["device"] == "cpu"
-    assert record["config"]["meta_batch_size"] == get_preset("HalfCheetahVel-v0")["meta_batch_size"]
+    assert record["config"]["meta_batch_size"] == cheetah["meta_batch_size"]
     assert "policy_kwargs" not in record["config"] and record["complete"]
     report = _benchmark("pearl_curve_report")
     steps, pearl_curve = report.seed_curves([record], "return")
