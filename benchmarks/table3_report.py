@@ -1,10 +1,12 @@
 """Merge the Table 3 runs, compute the paper's Section 4.2 ratio, write table3.md, one figure per family, summary.json.
 
-    python benchmarks/table3_report.py [--runs-dir benchmarks/results/table3_runs ...] [--out benchmarks/results]
+    python benchmarks/table3_report.py [--runs-dir benchmarks/results/table3_runs ...] [--out benchmarks/results] \
+        [--notes benchmarks/results/table3_notes.md] [--readme README.md]
 
 Reads every ``<env>_<method>_seed<k>.json`` of the run directories (``benchmarks/table3.py`` writes MAML-TRPO,
 ProMP and RL2 runs; VIBMetaSAC's come from ``benchmarks/pearl_curve.py`` in the same shape) and works with any
-subset of them.
+subset of them. ``--readme`` also writes the compact table of the README's "Reproducing the paper" section, between
+its two marker lines (``README_BEGIN``, ``README_END``), so the README's figures are the report's.
 
 Definitions (written into table3.md):
 
@@ -62,6 +64,8 @@ BASELINES = ("MAML-TRPO", "ProMP", "RL2")
 OURS = "VIBMetaSAC"
 ALGORITHM2 = "algorithm2_return"  # VIBMetaSAC's second reading of each meta-test (pearl_curve.py writes both)
 PLATEAU_TOLERANCE = 0.05
+README_BEGIN = "<!-- the table below is written by benchmarks/table3_report.py --readme README.md -->"
+README_END = "<!-- end of table3_report.py's table -->"
 
 
 def load_runs(dirs: list[Path]) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -217,6 +221,11 @@ def _ratio_cell(r: dict[str, Any] | None) -> str:
     return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}{first}"
 
 
+def _paper_cell(env_id: str, method: str) -> str:
+    """The paper's Table 3 value (it reports ratios against MAML and ProMP only)."""
+    return f"≈{PAPER_RATIO[env_id]}" if method in ("MAML-TRPO", "ProMP") and env_id in PAPER_RATIO else ""
+
+
 def _fmt(x: float | None, digits: int = 1) -> str:
     return "—" if x is None else f"{x:,.{digits}f}"
 
@@ -244,7 +253,7 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
             vib_steps = _fmt(None if r is None else r["vib_steps"], 0)
             a2 = family["ratios_algorithm2"].get(method)
             algorithm2 = "" if a2 is None else f"{_fmt(a2['vib_steps'], 0)}, {_ratio_cell(a2)}"
-            paper = f"≈{PAPER_RATIO[env_id]}" if method in ("MAML-TRPO", "ProMP") and env_id in PAPER_RATIO else ""
+            paper = _paper_cell(env_id, method)
             lines.append(
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps']:,} | "
                 f"{_fmt(rec.get('asymptotic_return'))} | {_fmt(rec.get('steps_to_asymptote'), 0)} | "
@@ -273,6 +282,42 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
                     f"{r['machine']} | {r['date']} | {r['commit'][:12]} |"
                 )
     return "\n".join(lines) + "\n"
+
+
+def readme_table(families: dict[str, Any]) -> str:
+    """The README's compact Table 3: per family and method the seeds, the env steps, the return the ratio reads (a
+    baseline's asymptote, VIBMetaSAC's last meta-test) and the ratio, as in table3.md."""
+    lines = [
+        "| family | method | seeds | meta-train env steps | return | ratio (ours) | paper |",
+        "|---|---|---:|---:|---|---|---:|",
+    ]
+    for env_id in (e for e in FAMILIES + sorted(set(families) - set(FAMILIES)) if e in families):
+        family = families[env_id]
+        for method, rec in family["methods"].items():
+            if method == OURS:
+                reading = f"{rec['curve'][-1]['return']:.1f} at its last meta-test (PEARL protocol)"
+                ratio = ""
+            else:
+                plateau = "plateaued" if rec["plateaued"] else "not plateaued"
+                reading = f"{rec['asymptotic_return']:.1f} asymptote ({plateau})"
+                ratio = _ratio_cell(family["ratios"].get(method))
+            lines.append(
+                f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps'] / 1e6:.2f}M | "
+                f"{reading} | {ratio} | {_paper_cell(env_id, method)} |"
+            )
+    return "\n".join(lines) + "\n\n"
+
+
+def readme_parts(path: Path) -> tuple[str, str]:
+    """The text of ``path`` before its table (through ``README_BEGIN``) and after it (from ``README_END``)."""
+    text = path.read_text()
+    begin, end = text.find(README_BEGIN), text.find(README_END)
+    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or begin > end:
+        raise SystemExit(
+            f"{path}: --readme replaces the table between the lines\n  {README_BEGIN}\n  {README_END}\n"
+            "which must each appear once, in that order; add them where the table goes, or leave out --readme."
+        )
+    return text[: begin + len(README_BEGIN)] + "\n", text[end:]
 
 
 def run_totals(run: dict[str, Any]) -> dict[str, Any]:
@@ -316,8 +361,10 @@ def main() -> None:
     parser.add_argument("--runs-dir", type=Path, nargs="+", default=[RESULTS / "table3_runs"])
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--notes", type=Path, help="a markdown file appended to table3.md (scaling, paper budget)")
+    parser.add_argument("--readme", type=Path, help="also write the compact table between README.md's markers")
     args = parser.parse_args()
     command = "python " + " ".join(sys.argv)
+    readme = None if args.readme is None else readme_parts(args.readme)  # checked before any output is written
     runs = load_runs(args.runs_dir)
     families = {env_id: family_results(env_runs) for env_id, env_runs in runs.items()}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -328,6 +375,9 @@ def main() -> None:
     if args.notes is not None:
         text += "\n" + args.notes.read_text()
     (args.out / "table3.md").write_text(text)
+    if readme is not None:
+        head, tail = readme
+        args.readme.write_text(head + readme_table(families) + tail)
     print(text)
 
 

@@ -124,35 +124,3 @@ def test_rl2_resumes_its_model_counters_and_curve(tmp_path):
     assert first["state"]["envs"] != second["state"]["envs"]  # the trial draws went on, not from the seed again
     with pytest.raises(SystemExit, match="bound RL2 by --max-env-steps"):
         table3.main(["--method", "RL2", *rl2, "--max-iterations", "3", "--resume"])
-
-
-def test_report_sums_a_runs_segments():
-    _table3()  # puts benchmarks/ on the path
-    report = importlib.import_module("table3_report")
-    segment = {"budget_minutes": 120, "wall_s": 7000.0, "iterations_end": 90, "env_steps_end": 7_200_000}
-    run = {"curve": [{"env_steps": 7_100_000, "wall_s": 1.0}], "segments": [segment, {**segment, "wall_s": 100.5}]}
-    totals = report.run_totals(run)
-    assert totals == {"segments": 2, "budget_minutes": 240, "iterations": 90, "env_steps": 7_200_000, "wall_s": 7100.5}
-    legacy = {"config": {"budget_minutes": 34}, "curve": [{"env_steps": 5, "iterations": 2, "wall_s": 9.0}]}
-    assert report.run_totals(legacy) == {
-        "segments": 1,
-        "budget_minutes": 34,
-        "iterations": 2,
-        "env_steps": 5,
-        "wall_s": 9.0,
-    }
-
-
-def test_report_gives_each_segments_rate_with_its_commit():
-    _table3()  # puts benchmarks/ on the path
-    report = importlib.import_module("table3_report")
-    first = {"env_steps_start": 0, "env_steps_end": 26_000, "iterations_start": 0, "iterations_end": 13}
-    second = {"env_steps_start": 26_000, "env_steps_end": 506_000, "iterations_start": 13, "iterations_end": 13}
-    run = {
-        "segments": [
-            {**first, "wall_s": 2000.0, "commit": "fd1f894e44f2"},
-            {**second, "wall_s": 4800.0, "commit": "f582975aaaa"},
-        ]
-    }
-    assert report.segment_rates(run) == "13, 153.8 (fd1f894); 100, — (f582975)"
-    assert report.segment_rates({"curve": []}) == "—"

@@ -1,0 +1,177 @@
+"""benchmarks/table3_report.py: the Section 4.2 ratio, the merged curves, the run totals, summary.json, README."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def _report():
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    return importlib.import_module("table3_report")
+
+
+def _run(method: str, steps: list[int], returns: list[float], seed: int = 0) -> dict:
+    curve = [{"env_steps": s, "return": r} for s, r in zip(steps, returns, strict=True)]
+    return {"method": method, "env_id": "X-v0", "seed": seed, "curve": curve}
+
+
+def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_return(tmp_path):
+    report = _report()
+    steps = [10**k for k in range(1, 11)]
+    baseline = _run("ProMP", steps, [-100, -80, -60, -50, -45, -41, -40, -40, -40, -40])  # plateau at -40 from 1e7
+    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+    family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [ours]})
+    assert family["methods"]["ProMP"]["asymptotic_return"] == -40
+    assert family["methods"]["ProMP"]["plateaued"]
+    assert family["ratios"]["ProMP"] == {
+        "ratio": 10**7 / 400,
+        "lower_bound": False,
+        "vib_steps": 400,
+        "at_first_meta_test": False,
+    }
+
+    rising = _run("MAML-TRPO", steps, [-100, -90, -80, -70, -60, -50, -40, -30, -20, -10])  # no plateau
+    family = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [ours]})
+    assert not family["methods"]["MAML-TRPO"]["plateaued"]
+    assert family["ratios"]["MAML-TRPO"]["ratio"] is None  # ours never reaches -15
+    better = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -10])
+    ratio = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [better]})["ratios"]["MAML-TRPO"]
+    assert ratio["ratio"] == 10**10 / 800 and ratio["lower_bound"]  # the asymptote is not reached
+    assert not ratio["at_first_meta_test"]
+    low = _run("ProMP", steps, [-200, -180, -160, -150, -150, -150, -150, -150, -150, -150])  # below ours at once
+    ratio = report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]})["ratios"]["ProMP"]
+    assert ratio["vib_steps"] == 100 and ratio["lower_bound"] and ratio["at_first_meta_test"]  # a starting level
+    assert report._ratio_cell(ratio) == ">= 100.0 (at VIBMetaSAC's first meta-test)"
+
+    summary = tmp_path / "summary.json"
+    summary.write_text('{"X-v0": {"VIBMetaSAC": {"kept": 1}, "times_vs_ProMP": 3}, "Y-v0": {"kept": 2}}')
+    report.merge_summary(summary, "X-v0", family)
+    merged = json.loads(summary.read_text())
+    assert merged["Y-v0"] == {"kept": 2} and merged["X-v0"]["VIBMetaSAC"] == {"kept": 1}
+    assert merged["X-v0"]["MAML-TRPO"]["asymptotic_return"] == -15
+    assert "times_vs_MAML-TRPO" not in merged["X-v0"] and merged["X-v0"]["times_vs_ProMP"] == 3
+    report.merge_summary(summary, "Z-v0", report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]}))
+    merged = json.loads(summary.read_text())
+    assert merged["Z-v0"]["times_at_first_meta_test"] == ["ProMP"] and merged["Z-v0"]["times_lower_bound"]
+
+
+def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_path, monkeypatch):
+    """PEARL's protocol (``return``) gives the headline ratio; the Algorithm 2 curve its own, beside it."""
+    report = _report()
+    baseline = _run("ProMP", [10**k for k in range(1, 7)], [-100, -60, -41, -40, -40, -40])  # asymptote -40 at 1e4
+    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+    for point, algorithm2 in zip(ours["curve"], [-95, -70, -50, -40], strict=True):
+        point["algorithm2_return"] = algorithm2
+    family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [ours]})
+    assert family["ratios"]["ProMP"]["vib_steps"] == 400
+    assert family["ratios_algorithm2"]["ProMP"] == {
+        "ratio": 10**4 / 800,
+        "lower_bound": False,
+        "vib_steps": 800,
+        "at_first_meta_test": False,
+    }
+    without = _run("VIBMetaSAC", [100, 200], [-90, -30])  # an older run, PEARL's protocol only
+    assert report.family_results({"ProMP": [baseline], "VIBMetaSAC": [without]})["ratios_algorithm2"] == {}
+
+    runs_dir, out = tmp_path / "runs", tmp_path / "out"
+    runs_dir.mkdir()
+    meta = {"env_id": "X-v0", "command": "c", "machine": "m", "date": "d", "commit": "abc", "complete": False}
+    for run in (baseline, ours):
+        (runs_dir / f"X_{run['method']}_seed0.json").write_text(json.dumps({**run, **meta}))
+    monkeypatch.setattr(sys, "argv", ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out)])
+    report.main()
+    assert (
+        "| X-v0 | ProMP | 1 | 1,000,000 | -40.0 | 10,000 | yes | 400 | 25.0 | 800, 12.5 |"
+        in (out / "table3.md").read_text()
+    )
+
+
+def test_report_writes_a_row_and_a_figure_for_a_family_with_vibmetasac_runs_only(tmp_path, monkeypatch):
+    """Partial data: a finished seed beside one still running (a shorter curve), and a family with one point."""
+    report = _report()
+    runs_dir, out = tmp_path / "runs", tmp_path / "out"
+    runs_dir.mkdir()
+    meta = {"command": "python benchmarks/pearl_curve.py", "machine": "test", "date": "today", "commit": "abc"}
+    runs = {
+        "Walker2dVel_VIBMetaSAC_seed0.json": _run("VIBMetaSAC", [800, 10800, 40800], [-300, -200, -100], seed=0),
+        "Walker2dVel_VIBMetaSAC_seed1.json": _run("VIBMetaSAC", [800, 10800], [-280, -220], seed=1),
+        "AntFwdBack_VIBMetaSAC_seed0.json": _run("VIBMetaSAC", [800], [-50], seed=0),
+    }
+    for name, run in runs.items():
+        run.update(meta, env_id=name.split("_")[0] + "-v0", complete=False)
+        (runs_dir / name).write_text(json.dumps(run))
+    monkeypatch.setattr(sys, "argv", ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out)])
+    report.main()
+    table = (out / "table3.md").read_text()
+    assert "| Walker2dVel-v0 | VIBMetaSAC | 2 | 10,800 |" in table  # the steps both seeds reached
+    assert "| AntFwdBack-v0 | VIBMetaSAC | 1 | 800 |" in table
+    assert "| HumanoidDir-v0 | no runs yet |" in table
+    assert (out / "table3_Walker2dVel.png").stat().st_size > 0 and (out / "table3_AntFwdBack.png").exists()
+    assert not (out / "summary.json").exists()  # no baseline: nothing of this script's to merge
+    curve = report.family_results({"VIBMetaSAC": [runs["Walker2dVel_VIBMetaSAC_seed0.json"]]})
+    assert curve["ratios"] == {} and curve["methods"]["VIBMetaSAC"]["curve"][-1]["return"] == -100
+
+
+def test_report_sums_a_runs_segments():
+    report = _report()
+    segment = {"budget_minutes": 120, "wall_s": 7000.0, "iterations_end": 90, "env_steps_end": 7_200_000}
+    run = {"curve": [{"env_steps": 7_100_000, "wall_s": 1.0}], "segments": [segment, {**segment, "wall_s": 100.5}]}
+    totals = report.run_totals(run)
+    assert totals == {"segments": 2, "budget_minutes": 240, "iterations": 90, "env_steps": 7_200_000, "wall_s": 7100.5}
+    legacy = {"config": {"budget_minutes": 34}, "curve": [{"env_steps": 5, "iterations": 2, "wall_s": 9.0}]}
+    assert report.run_totals(legacy) == {
+        "segments": 1,
+        "budget_minutes": 34,
+        "iterations": 2,
+        "env_steps": 5,
+        "wall_s": 9.0,
+    }
+
+
+def test_report_gives_each_segments_rate_with_its_commit():
+    report = _report()
+    first = {"env_steps_start": 0, "env_steps_end": 26_000, "iterations_start": 0, "iterations_end": 13}
+    second = {"env_steps_start": 26_000, "env_steps_end": 506_000, "iterations_start": 13, "iterations_end": 13}
+    run = {
+        "segments": [
+            {**first, "wall_s": 2000.0, "commit": "fd1f894e44f2"},
+            {**second, "wall_s": 4800.0, "commit": "f582975aaaa"},
+        ]
+    }
+    assert report.segment_rates(run) == "13, 153.8 (fd1f894); 100, — (f582975)"
+    assert report.segment_rates({"curve": []}) == "—"
+
+
+def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, monkeypatch):
+    report = _report()
+    runs_dir, out = tmp_path / "runs", tmp_path / "out"
+    runs_dir.mkdir()
+    meta = {"env_id": "X-v0", "command": "c", "machine": "m", "date": "d", "commit": "abc", "complete": False}
+    baseline = _run("ProMP", [10**k for k in range(1, 7)], [-100, -60, -41, -40, -40, -40])  # asymptote -40 at 1e4
+    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+    for run in (baseline, ours):
+        (runs_dir / f"X_{run['method']}_seed0.json").write_text(json.dumps({**run, **meta}))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"intro\n{report.README_BEGIN}\n| stale | table |\n{report.README_END}\nafter\n")
+    argv = ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out), "--readme", str(readme)]
+    monkeypatch.setattr(sys, "argv", argv)
+    report.main()
+    text = readme.read_text()
+    assert text.startswith(f"intro\n{report.README_BEGIN}\n| family |")
+    assert text.endswith(f"{report.README_END}\nafter\n")
+    assert "stale" not in text
+    assert "| X-v0 | ProMP | 1 | 1.00M | -40.0 asymptote (plateaued) | 25.0 |  |" in text  # 1e4 / 400, as table3.md
+    assert "| X-v0 | VIBMetaSAC | 1 | 0.00M | -30.0 at its last meta-test (PEARL protocol) |  |  |" in text
+    report.main()
+    assert readme.read_text() == text  # rewriting it changes nothing
+
+    readme.write_text("a README without the markers\n")
+    (out / "table3.md").unlink()
+    with pytest.raises(SystemExit, match="add them where the table goes"):
+        report.main()
+    assert readme.read_text() == "a README without the markers\n" and not (out / "table3.md").exists()
