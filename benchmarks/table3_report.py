@@ -21,7 +21,9 @@ Definitions (written into table3.md):
   protocol ``return``) first reaches that return. Also a lower bound when VIBMetaSAC reaches it at its first
   meta-test point, marked "at VIBMetaSAC's first meta-test" (summary.json: ``times_at_first_meta_test`` lists those
   baselines): such a bound compares the baseline's asymptote with VIBMetaSAC's starting level, not with anything
-  VIBMetaSAC learned; undefined when VIBMetaSAC never reaches it.
+  VIBMetaSAC learned; undefined when VIBMetaSAC never reaches it, and when the baseline's asymptote is not above its
+  own first meta-test (it has not learned yet: on a flat curve the steps to the asymptote are where noise first
+  touches it, so a ratio would measure noise).
 - Beside it, the same ratio read from VIBMetaSAC's Algorithm 2 curve (``algorithm2_return``: the paper's
   meta-test, z re-inferred after every episode, episode 3), dashed in the figures.
 """
@@ -103,7 +105,12 @@ def asymptote(steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
     rise = value - float(mean[0])
     plateaued = bool(len(before) and value - float(before.mean()) <= PLATEAU_TOLERANCE * abs(rise))
     reached = int(np.flatnonzero(mean >= value)[0])
-    return {"asymptotic_return": value, "steps_to_asymptote": int(steps[reached]), "plateaued": plateaued}
+    return {
+        "asymptotic_return": value,
+        "steps_to_asymptote": int(steps[reached]),
+        "plateaued": plateaued,
+        "learned": rise > 0,
+    }
 
 
 def first_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> tuple[int | None, bool]:
@@ -153,14 +160,21 @@ def curve_arrays(curve: list[dict[str, Any]], key: str = "return") -> tuple[np.n
 def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
     """A baseline's steps to its asymptote over the steps at which VIBMetaSAC's mean curve first reaches it."""
     ours_steps, at_first = first_reach(steps, mean, base["asymptotic_return"])
-    ratio = None if ours_steps is None else base["steps_to_asymptote"] / ours_steps
+    defined = ours_steps is not None and base["learned"]
+    ratio = base["steps_to_asymptote"] / ours_steps if defined else None
     lower = ratio is not None and (not base["plateaued"] or at_first)
-    return {"ratio": ratio, "lower_bound": lower, "vib_steps": ours_steps, "at_first_meta_test": at_first}
+    return {
+        "ratio": ratio,
+        "lower_bound": lower,
+        "vib_steps": ours_steps,
+        "at_first_meta_test": at_first,
+        "baseline_learned": base["learned"],
+    }
 
 
 def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
     """Update only this script's keys of ``env_id`` in ``summary.json`` (the baselines' records and ratios)."""
-    keys = ("seeds", "meta_train_env_steps", "asymptotic_return", "steps_to_asymptote", "plateaued", "curve")
+    keys = ("seeds", "meta_train_env_steps", "asymptotic_return", "steps_to_asymptote", "plateaued", "learned", "curve")
     entries: dict[str, Any] = {}
     for method in BASELINES:
         if method in family["methods"]:
@@ -215,6 +229,8 @@ def _ratio_cell(r: dict[str, Any] | None) -> str:
     """A baseline's ratio cell (``r`` None: the family has no VIBMetaSAC run)."""
     if r is None:
         return "no VIBMetaSAC run"
+    if not r["baseline_learned"]:
+        return "none: the baseline is not above its first meta-test yet"
     if r["ratio"] is None:
         return "VIBMetaSAC does not reach it"
     first = " (at VIBMetaSAC's first meta-test)" if r["at_first_meta_test"] else ""
@@ -299,6 +315,7 @@ def readme_table(families: dict[str, Any]) -> str:
                 ratio = ""
             else:
                 plateau = "plateaued" if rec["plateaued"] else "not plateaued"
+                plateau = plateau if rec["learned"] else "not above its first meta-test"
                 reading = f"{rec['asymptotic_return']:.1f} asymptote ({plateau})"
                 ratio = _ratio_cell(family["ratios"].get(method))
             lines.append(

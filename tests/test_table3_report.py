@@ -33,6 +33,7 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
         "lower_bound": False,
         "vib_steps": 400,
         "at_first_meta_test": False,
+        "baseline_learned": True,
     }
 
     rising = _run("MAML-TRPO", steps, [-100, -90, -80, -70, -60, -50, -40, -30, -20, -10])  # no plateau
@@ -47,6 +48,12 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     ratio = report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]})["ratios"]["ProMP"]
     assert ratio["vib_steps"] == 100 and ratio["lower_bound"] and ratio["at_first_meta_test"]  # a starting level
     assert report._ratio_cell(ratio) == ">= 100.0 (at VIBMetaSAC's first meta-test)"
+    flat = _run("RL2", steps, [-150, -160, -140, -150, -155, -150, -160, -145, -150, -152])  # noise, no rise
+    unlearned = report.family_results({"RL2": [flat], "VIBMetaSAC": [ours]})
+    assert not unlearned["methods"]["RL2"]["learned"] and unlearned["methods"]["RL2"]["steps_to_asymptote"] == 10
+    ratio = unlearned["ratios"]["RL2"]
+    assert ratio["ratio"] is None and ratio["vib_steps"] == 100  # not 10 / 100: where noise touches a flat curve
+    assert report._ratio_cell(ratio) == "none: the baseline is not above its first meta-test yet"
 
     summary = tmp_path / "summary.json"
     summary.write_text('{"X-v0": {"VIBMetaSAC": {"kept": 1}, "times_vs_ProMP": 3}, "Y-v0": {"kept": 2}}')
@@ -74,6 +81,7 @@ def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_
         "lower_bound": False,
         "vib_steps": 800,
         "at_first_meta_test": False,
+        "baseline_learned": True,
     }
     without = _run("VIBMetaSAC", [100, 200], [-90, -30])  # an older run, PEARL's protocol only
     assert report.family_results({"ProMP": [baseline], "VIBMetaSAC": [without]})["ratios_algorithm2"] == {}
