@@ -242,6 +242,11 @@ def _paper_cell(env_id: str, method: str) -> str:
     return f"≈{PAPER_RATIO[env_id]}" if method in ("MAML-TRPO", "ProMP") and env_id in PAPER_RATIO else ""
 
 
+def _family_order(env_ids: set[str]) -> list[str]:
+    """The paper's families in its order (each one, with runs or not), then any other family with runs."""
+    return FAMILIES + sorted(env_ids - set(FAMILIES))
+
+
 def _fmt(x: float | None, digits: int = 1) -> str:
     return "—" if x is None else f"{x:,.{digits}f}"
 
@@ -258,7 +263,7 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
         "| VIBMetaSAC steps to it | ratio (ours) | Algorithm 2 reading: steps to it, ratio | paper |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for env_id in FAMILIES + sorted(set(runs) - set(FAMILIES)):
+    for env_id in _family_order(set(runs)):
         family = families.get(env_id)
         if family is None:
             lines.append(f"| {env_id} | no runs yet | | | | | | | | | ≈{PAPER_RATIO.get(env_id, '—')} |")
@@ -307,7 +312,7 @@ def readme_table(families: dict[str, Any]) -> str:
         "| family | method | seeds | meta-train env steps | return | ratio (ours) | paper |",
         "|---|---|---:|---:|---|---|---:|",
     ]
-    for env_id in (e for e in FAMILIES + sorted(set(families) - set(FAMILIES)) if e in families):
+    for env_id in (e for e in _family_order(set(families)) if e in families):
         family = families[env_id]
         for method, rec in family["methods"].items():
             if method == OURS:

@@ -20,6 +20,20 @@ def _run(method: str, steps: list[int], returns: list[float], seed: int = 0) -> 
     return {"method": method, "env_id": "X-v0", "seed": seed, "curve": curve}
 
 
+def _plateau_and_ours() -> tuple[dict, dict]:
+    """A ProMP run with its asymptote -40 first reached at 1e4 env steps, and a VIBMetaSAC run reaching -40 at 400."""
+    baseline = _run("ProMP", [10**k for k in range(1, 7)], [-100, -60, -41, -40, -40, -40])
+    return baseline, _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+
+
+def _write_runs(runs_dir: Path, *runs: dict) -> None:
+    """Write ``runs`` of X-v0 as table3.py / pearl_curve.py name and fill them."""
+    runs_dir.mkdir()
+    meta = {"env_id": "X-v0", "command": "c", "machine": "m", "date": "d", "commit": "abc", "complete": False}
+    for run in runs:
+        (runs_dir / f"X_{run['method']}_seed0.json").write_text(json.dumps({**run, **meta}))
+
+
 def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_return(tmp_path):
     report = _report()
     steps = [10**k for k in range(1, 11)]
@@ -70,8 +84,7 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
 def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_path, monkeypatch):
     """PEARL's protocol (``return``) gives the headline ratio; the Algorithm 2 curve its own, beside it."""
     report = _report()
-    baseline = _run("ProMP", [10**k for k in range(1, 7)], [-100, -60, -41, -40, -40, -40])  # asymptote -40 at 1e4
-    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+    baseline, ours = _plateau_and_ours()
     for point, algorithm2 in zip(ours["curve"], [-95, -70, -50, -40], strict=True):
         point["algorithm2_return"] = algorithm2
     family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [ours]})
@@ -87,10 +100,7 @@ def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_
     assert report.family_results({"ProMP": [baseline], "VIBMetaSAC": [without]})["ratios_algorithm2"] == {}
 
     runs_dir, out = tmp_path / "runs", tmp_path / "out"
-    runs_dir.mkdir()
-    meta = {"env_id": "X-v0", "command": "c", "machine": "m", "date": "d", "commit": "abc", "complete": False}
-    for run in (baseline, ours):
-        (runs_dir / f"X_{run['method']}_seed0.json").write_text(json.dumps({**run, **meta}))
+    _write_runs(runs_dir, baseline, ours)
     monkeypatch.setattr(sys, "argv", ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out)])
     report.main()
     assert (
@@ -158,12 +168,7 @@ def test_report_gives_each_segments_rate_with_its_commit():
 def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, monkeypatch):
     report = _report()
     runs_dir, out = tmp_path / "runs", tmp_path / "out"
-    runs_dir.mkdir()
-    meta = {"env_id": "X-v0", "command": "c", "machine": "m", "date": "d", "commit": "abc", "complete": False}
-    baseline = _run("ProMP", [10**k for k in range(1, 7)], [-100, -60, -41, -40, -40, -40])  # asymptote -40 at 1e4
-    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
-    for run in (baseline, ours):
-        (runs_dir / f"X_{run['method']}_seed0.json").write_text(json.dumps({**run, **meta}))
+    _write_runs(runs_dir, *_plateau_and_ours())
     readme = tmp_path / "README.md"
     readme.write_text(f"intro\n{report.README_BEGIN}\n| stale | table |\n{report.README_END}\nafter\n")
     argv = ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out), "--readme", str(readme)]
