@@ -302,3 +302,59 @@ def test_rl2_hidden_state_carries_within_a_trial_and_resets_between_tasks():
     zero, _ = model.predict(obs[None], state=None, episode_start=np.ones(1, bool), deterministic=True)
     assert not np.allclose(carried, fresh)  # the second episode acts on what the first left in the state
     np.testing.assert_allclose(fresh, zero)  # a new trial starts from the zero state
+
+
+def test_rl2_policy_runs_each_sequence_in_one_lstm_call_with_the_outputs_and_gradients_of_sb3_contribs_loop(
+    monkeypatch,
+):
+    from sb3_contrib import RecurrentPPO
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_vib.baselines.rl2 import RL2LstmPolicy
+
+    # trials of 2 x 20 steps, rollouts of 50 per env: sequences begin at trial starts and at the rollout's start
+    venv = DummyVecEnv([lambda s=s: _trial_env(episodes=2, seed=s) for s in range(2)])
+    kwargs = {"lstm_hidden_size": 8, "net_arch": [16]}
+    model = RecurrentPPO(RL2LstmPolicy, venv, n_steps=50, batch_size=100, n_epochs=1, seed=0, policy_kwargs=kwargs)
+    model.learn(100)
+    batch = next(model.rollout_buffer.get(100))
+    length = batch.episode_starts.numel() // batch.lstm_states.pi[0].shape[1]
+    starts = batch.episode_starts.reshape(-1, length)
+    assert starts[:, 0].any() and not starts[:, 0].all() and not starts[:, 1:].any()  # reset and carried states
+
+    def outputs_and_gradients() -> list[torch.Tensor]:
+        model.policy.zero_grad()
+        values, log_prob, entropy = model.policy.evaluate_actions(
+            batch.observations, batch.actions, batch.lstm_states, batch.episode_starts
+        )
+        (values.sum() + log_prob.sum() + entropy.sum()).backward()
+        return [values, log_prob] + [p.grad.clone() for p in model.policy.parameters() if p.grad is not None]
+
+    calls = []
+    model.policy.lstm_actor.register_forward_hook(lambda *_: calls.append(1))
+    fast = outputs_and_gradients()
+    fast_calls = len(calls)
+    loop = RecurrentActorCriticPolicy._process_sequence
+    monkeypatch.setattr(RL2LstmPolicy, "_process_sequence", staticmethod(loop))
+    stepwise = outputs_and_gradients()
+    assert (fast_calls, len(calls) - fast_calls) == (1, length)  # one call for the batch, against one per step
+    assert len(fast) == len(stepwise) > 2
+    for a, b in zip(fast, stepwise, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_rl2_meta_test_acts_on_the_observations_as_normalized_in_training():
+    from sb3_vib.baselines.rl2 import evaluate_rl2
+
+    seen, raw = [], []
+
+    class Recorder:  # stands in for RecurrentPPO: records what it is given
+        def predict(self, obs, state, episode_start, deterministic):
+            seen.append(obs.copy())
+            return np.zeros((1, 2), np.float32), state
+
+    env = _trial_env(episodes=2)
+    evaluate_rl2(Recorder(), env, env.tasks[:1], normalize_obs=lambda o: raw.append(o.copy()) or (o - 1.0) / 2.0)
+    assert len(seen) == len(raw) == 40 and raw[0].shape == (1, env.observation_space.shape[0])
+    np.testing.assert_allclose(np.concatenate(seen), (np.concatenate(raw) - 1.0) / 2.0)

@@ -122,5 +122,8 @@ def test_rl2_resumes_its_model_counters_and_curve(tmp_path):
         int(s) == 2 * int(f["step"]) for s, f in zip(steps, first["state"]["optimizer"]["state"].values(), strict=True)
     )
     assert first["state"]["envs"] != second["state"]["envs"]  # the trial draws went on, not from the seed again
+    for stats in ("obs_rms", "ret_rms"):  # VecNormalize's statistics went on from the first segment's
+        counts = [run["state"]["normalize"][stats]["count"] for run in (first, second)]
+        assert counts[1] == pytest.approx(2 * counts[0], rel=0.05)
     with pytest.raises(SystemExit, match="bound RL2 by --max-env-steps"):
         table3.main(["--method", "RL2", *rl2, "--max-iterations", "3", "--resume"])

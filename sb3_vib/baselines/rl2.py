@@ -9,16 +9,23 @@ its task from the given list (the train tasks of the sb3-vib split while meta-tr
 
 Meta-test (:func:`evaluate_rl2`): one trial on each held-out test task, acting on the carried hidden state, with
 the return of every episode of the trial; the score is the mean over test tasks of the last episode's return.
+
+:class:`RL2LstmPolicy` is sb3-contrib's ``MlpLstmPolicy`` with one change of speed, not of maths: where the LSTM
+state is reset only at the first step of each sequence (always so in training, whose sequences are split at episode
+starts), it runs the whole sequence in one LSTM call instead of one call per step.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch as th
 from gymnasium import spaces
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_vib.envs.task_api import Task
@@ -100,6 +107,28 @@ class RL2TrialEnv(gym.Wrapper):
         return self._augment(obs, action, float(reward), inner_done), float(reward), trial_over, False, info
 
 
+class RL2LstmPolicy(RecurrentActorCriticPolicy):
+    """``MlpLstmPolicy`` whose LSTM runs a sequence in one call where the state is reset only at its first step.
+
+    sb3-contrib steps the LSTM one call per time step whenever any sequence of a batch has an episode start; its
+    training sequences begin at episode starts, so every RL2 minibatch (400-step trials) took that path. Resetting
+    the first step's state and running the sequence in one call computes the same outputs and gradients.
+    """
+
+    @staticmethod
+    def _process_sequence(
+        features: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor, lstm: th.nn.LSTM
+    ) -> tuple[th.Tensor, tuple[th.Tensor, th.Tensor]]:
+        n_seq = lstm_states[0].shape[1]
+        starts = episode_starts.reshape((n_seq, -1)).swapaxes(0, 1)  # (length, n_seq)
+        if th.any(starts[1:]):  # a reset inside a sequence: sb3-contrib's step-by-step path
+            return RecurrentActorCriticPolicy._process_sequence(features, lstm_states, episode_starts, lstm)
+        keep = (1.0 - starts[0]).view(1, n_seq, 1)
+        sequence = features.reshape((n_seq, -1, lstm.input_size)).swapaxes(0, 1)
+        output, states = lstm(sequence, (keep * lstm_states[0], keep * lstm_states[1]))
+        return th.flatten(output.transpose(0, 1), start_dim=0, end_dim=1), states
+
+
 def make_trial_env(env_id: str, tasks: list[Task], episodes_per_trial: int, seed: int | None = None) -> RL2TrialEnv:
     return RL2TrialEnv(gym.make(env_id), tasks, episodes_per_trial, seed)
 
@@ -121,8 +150,18 @@ class TrialResult:
         return float(np.mean([r[0] for r in self.episode_returns]))
 
 
-def evaluate_rl2(model: Any, env: RL2TrialEnv, tasks: list[Task], deterministic: bool = True) -> TrialResult:
-    """One trial on each of ``tasks`` with ``model`` (a RecurrentPPO), hidden state carried within the trial."""
+def evaluate_rl2(
+    model: Any,
+    env: RL2TrialEnv,
+    tasks: list[Task],
+    deterministic: bool = True,
+    normalize_obs: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> TrialResult:
+    """One trial on each of ``tasks`` with ``model`` (a RecurrentPPO), hidden state carried within the trial.
+
+    :param normalize_obs: what the model's observations went through in training (e.g. a ``VecNormalize``'s
+        ``normalize_obs``, which does not update its statistics); None: the raw trial observations
+    """
     result = TrialResult([], [])
     for task in tasks:
         obs, _ = env.reset(options={"task": task})
@@ -131,9 +170,8 @@ def evaluate_rl2(model: Any, env: RL2TrialEnv, tasks: list[Task], deterministic:
         info: dict[str, Any] = {}
         while not done:
             starts.append(bool(episode_start[0]))
-            action, state = model.predict(
-                obs[None], state=state, episode_start=episode_start, deterministic=deterministic
-            )
+            seen = obs[None] if normalize_obs is None else normalize_obs(obs[None])
+            action, state = model.predict(seen, state=state, episode_start=episode_start, deterministic=deterministic)
             obs, _, done, _, info = env.step(action[0])
             episode_start = np.zeros(1, bool)
         result.episode_returns.append(info["trial_episode_returns"])
