@@ -327,7 +327,35 @@ def readme_table(families: dict[str, Any]) -> str:
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps'] / 1e6:.2f}M | "
                 f"{reading} | {ratio} | {_paper_cell(env_id, method)} |"
             )
-    return "\n".join(lines) + "\n\n"
+    return "\n".join(lines) + "\n\n" + ratio_kinds(families) + "\n\n"
+
+
+RATIO_KINDS = {
+    "exact": "Exact ratios (the baseline plateaued)",
+    "learned": "lower bounds (the baseline still rising) at a return VIBMetaSAC learned to reach",
+    "first": "lower bounds at VIBMetaSAC's first meta-test (its starting level: they say nothing yet against the "
+    "paper's values)",
+    "none": "no ratio",
+}
+
+
+def ratio_kind(r: dict[str, Any]) -> str:
+    """Which of :data:`RATIO_KINDS` a ratio record is."""
+    if r["ratio"] is None:
+        return "none"
+    return "first" if r["at_first_meta_test"] else "learned" if r["lower_bound"] else "exact"
+
+
+def ratio_kinds(families: dict[str, Any]) -> str:
+    """One paragraph under the README table: the ratios grouped by :func:`ratio_kind` (kinds with none left out)."""
+    kinds: dict[str, list[str]] = {kind: [] for kind in RATIO_KINDS}
+    for env_id in (e for e in _family_order(set(families)) if e in families):
+        for method, r in families[env_id]["ratios"].items():
+            kind = ratio_kind(r)
+            value = _ratio_cell(r) if kind == "none" else ">= " * r["lower_bound"] + f"{r['ratio']:,.1f}"
+            kinds[kind].append(f"{env_id.removesuffix('-v0')} {method} ({value})")
+    parts = [f"{RATIO_KINDS[kind]}: {'; '.join(names)}" for kind, names in kinds.items() if names]
+    return ". ".join(p[0].upper() + p[1:] for p in parts) + "."
 
 
 def readme_parts(path: Path) -> tuple[str, str]:

@@ -180,6 +180,7 @@ def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, mo
     assert "stale" not in text
     assert "| X-v0 | ProMP | 1 | 1.00M | -40.0 asymptote (plateaued) | 25.0 |  |" in text  # 1e4 / 400, as table3.md
     assert "| X-v0 | VIBMetaSAC | 1 | 0.00M | -30.0 at its last meta-test (PEARL protocol) |  |  |" in text
+    assert f"\n\nExact ratios (the baseline plateaued): X ProMP (25.0).\n\n{report.README_END}" in text
     report.main()
     assert readme.read_text() == text  # rewriting it changes nothing
 
@@ -188,3 +189,24 @@ def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, mo
     with pytest.raises(SystemExit, match="add them where the table goes"):
         report.main()
     assert readme.read_text() == "a README without the markers\n" and not (out / "table3.md").exists()
+
+
+def test_ratio_kinds_group_exact_learned_first_and_missing_ratios():
+    report = _report()
+
+    def ratio(value, lower=False, first=False, learned=True):
+        return {"ratio": value, "lower_bound": lower, "at_first_meta_test": first, "baseline_learned": learned}
+
+    records = {
+        "MAML-TRPO": ratio(25.0),
+        "ProMP": ratio(68.0, lower=True),
+        "RL2": ratio(None, learned=False),
+        "ProMP-first": ratio(7.9, lower=True, first=True),
+    }
+    assert [report.ratio_kind(r) for r in records.values()] == ["exact", "learned", "none", "first"]
+    text = report.ratio_kinds({"X-v0": {"ratios": records}})
+    assert text.startswith("Exact ratios (the baseline plateaued): X MAML-TRPO (25.0). Lower bounds (the baseline")
+    assert "reach: X ProMP (>= 68.0). Lower bounds at VIBMetaSAC's first meta-test" in text
+    assert text.endswith(
+        "): X ProMP-first (>= 7.9). No ratio: X RL2 (none: the baseline is not above its first meta-test yet)."
+    )
