@@ -64,7 +64,10 @@ def timed_train(model: RecurrentPPO, path: staticmethod) -> float:
 
 
 def gradient_norms(model: RecurrentPPO) -> dict[str, float]:
-    """PPO's two gradient norms on the rollout's first minibatch and the clip's scale of the policy's gradient."""
+    """PPO's two gradient norms on the rollout's first minibatch and the clip's scale of the policy's gradient.
+
+    The two losses are those of ``RecurrentPPO.train()`` (normalized advantages, clipped ratio, ``vf_coef`` x MSE,
+    no value clipping by default), written out here because sb3-contrib computes them only inside ``train()``."""
     data = next(model.rollout_buffer.get(model.batch_size))
     mask = data.mask > 1e-8
     values, log_prob, _ = model.policy.evaluate_actions(

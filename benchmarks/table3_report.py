@@ -234,7 +234,12 @@ def _ratio_cell(r: dict[str, Any] | None) -> str:
     if r["ratio"] is None:
         return "VIBMetaSAC does not reach it"
     first = " (at VIBMetaSAC's first meta-test)" if r["at_first_meta_test"] else ""
-    return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}{first}"
+    return _ratio_value(r) + first
+
+
+def _ratio_value(r: dict[str, Any]) -> str:
+    """A defined ratio as a number, ">= " before a lower bound."""
+    return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}"
 
 
 def _paper_cell(env_id: str, method: str) -> str:
@@ -245,6 +250,11 @@ def _paper_cell(env_id: str, method: str) -> str:
 def _family_order(env_ids: set[str]) -> list[str]:
     """The paper's families in its order (each one, with runs or not), then any other family with runs."""
     return FAMILIES + sorted(env_ids - set(FAMILIES))
+
+
+def _families_with_runs(families: dict[str, Any]) -> list[str]:
+    """The env ids of ``families`` in :func:`_family_order`."""
+    return [e for e in _family_order(set(families)) if e in families]
 
 
 def _fmt(x: float | None, digits: int = 1) -> str:
@@ -312,7 +322,7 @@ def readme_table(families: dict[str, Any]) -> str:
         "| family | method | seeds | meta-train env steps | return | ratio (ours) | paper |",
         "|---|---|---:|---:|---|---|---:|",
     ]
-    for env_id in (e for e in _family_order(set(families)) if e in families):
+    for env_id in _families_with_runs(families):
         family = families[env_id]
         for method, rec in family["methods"].items():
             if method == OURS:
@@ -349,10 +359,10 @@ def ratio_kind(r: dict[str, Any]) -> str:
 def ratio_kinds(families: dict[str, Any]) -> str:
     """One paragraph under the README table: the ratios grouped by :func:`ratio_kind` (kinds with none left out)."""
     kinds: dict[str, list[str]] = {kind: [] for kind in RATIO_KINDS}
-    for env_id in (e for e in _family_order(set(families)) if e in families):
+    for env_id in _families_with_runs(families):
         for method, r in families[env_id]["ratios"].items():
             kind = ratio_kind(r)
-            value = _ratio_cell(r) if kind == "none" else ">= " * r["lower_bound"] + f"{r['ratio']:,.1f}"
+            value = _ratio_cell(r) if kind == "none" else _ratio_value(r)
             kinds[kind].append(f"{env_id.removesuffix('-v0')} {method} ({value})")
     parts = [f"{RATIO_KINDS[kind]}: {'; '.join(names)}" for kind, names in kinds.items() if names]
     return ". ".join(p[0].upper() + p[1:] for p in parts) + "."
