@@ -7,6 +7,13 @@ Reads ``benchmarks/results/table3_runs/<family>_VIBMetaSAC_seed*.json``; writes
 ``summary.json`` (``seeds``, ``meta_train_env_steps``, ``pearl_protocol_return``, ``algorithm2_return``,
 ``curve`` = [[env_steps, mean PEARL-protocol return], ...]). Curves of different seeds are interpolated on the
 evaluation steps they share.
+
+A config variant (``pearl_curve.py --meta-kwargs ... --runs-dir benchmarks/results/pearl_curve_runs/<name>``) is
+reported apart, beside the default config's seeds at the same env steps, and leaves summary.json alone::
+
+    python benchmarks/pearl_curve_report.py --runs-dir benchmarks/results/pearl_curve_runs/lr3e-4
+
+writes ``benchmarks/results/pearl_curve_<family>_<name>.md`` and ``.png``.
 """
 
 from __future__ import annotations
@@ -26,14 +33,15 @@ from summary import update_summary
 from sb3_vib.plotting import curve_figure, plot_band, save_curve_figure
 
 RESULTS = Path(__file__).resolve().parent / "results"
+DEFAULT_RUNS = RESULTS / "table3_runs"  # the default config's seeds, which Table 3 also reads
 # A public PEARL reimplementation's logs on HalfCheetahVel (same env, same metric): (env steps, return)
 PEARL_ANCHORS = {"HalfCheetahVel-v0": [(500_000, -41.9), (780_000, -37.3)]}
 TARGETS = {"HalfCheetahVel-v0": (500_000, -45.0)}
 
 
-def load_runs(env_id: str) -> list[dict[str, Any]]:
+def load_runs(env_id: str, runs_dir: Path = DEFAULT_RUNS) -> list[dict[str, Any]]:
     family = env_id.split("-v")[0]
-    paths = sorted((RESULTS / "table3_runs").glob(f"{family}_VIBMetaSAC_seed*.json"))
+    paths = sorted(runs_dir.glob(f"{family}_VIBMetaSAC_seed*.json"))
     return [r for r in (json.loads(p.read_text()) for p in paths) if r["env_id"] == env_id and r["curve"]]
 
 
@@ -79,7 +87,9 @@ def plot(env_id: str, steps: np.ndarray, curves: dict[str, np.ndarray], path: Pa
     save_curve_figure(fig, ax, path, f"VIBMetaSAC on {env_id} (mean ± 1 std over seeds)", "return on the test tasks")
 
 
-def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: np.ndarray, a2: np.ndarray) -> str:
+def markdown(
+    env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: np.ndarray, a2: np.ndarray, variant: str = ""
+) -> str:
     cfg = {**runs[0]["config"], **runs[0]["config"].get("policy_kwargs", {})}
     source = "PEARL's preset" if cfg.get("config_name") == "pearl" else "benchmarks/meta_configs.py's"
 
@@ -87,7 +97,8 @@ def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: 
         return cfg.get(key, "default")
 
     lines = [
-        f"# VIBMetaSAC on {env_id}: meta-training curve, PEARL's protocol beside Algorithm 2",
+        f"# VIBMetaSAC on {env_id}{f' (variant {variant})' if variant else ''}: meta-training curve, PEARL's "
+        "protocol beside Algorithm 2",
         "",
         "Commands: " + "; ".join(f"`{r['command']}` (commit {r['commit']}, {r['date']})" for r in runs),
         "",
@@ -142,18 +153,67 @@ def markdown(env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: 
     return "\n".join(lines) + "\n"
 
 
+def config_difference(runs: list[dict[str, Any]], base_runs: list[dict[str, Any]]) -> str:
+    """What the variant's config changes in the default's: "key default -> variant", ..., over the keys both
+    records hold (later runs record more keys, e.g. ``device``, whose absence meant the value they record)."""
+    cfg, base = runs[0]["config"], base_runs[0]["config"]
+    keys = sorted(k for k in cfg.keys() & base.keys() if cfg[k] != base[k])
+    return ", ".join(f"{k} {base[k]} -> {cfg[k]}" for k in keys) or "nothing"
+
+
+def comparison(runs: list[dict[str, Any]], base_runs: list[dict[str, Any]]) -> list[str]:
+    """The variant's PEARL-protocol return beside the default config's, at the evaluation steps both have: all
+    the default's seeds, and the default's seeds that the variant also ran (the paired difference)."""
+    steps, pearl = seed_curves(runs, "return")
+    base_steps, base = seed_curves(base_runs, "return")
+    paired = [i for i, r in enumerate(base_runs) if r["seed"] in {v["seed"] for v in runs}]
+    order = [next(i for i, v in enumerate(runs) if v["seed"] == base_runs[j]["seed"]) for j in paired]
+    lines = [
+        f"Variant against the default config (`{DEFAULT_RUNS.relative_to(RESULTS.parent.parent)}`), PEARL protocol: "
+        f"{config_difference(runs, base_runs)}.",
+        "",
+        "| env steps | variant (mean ± std, seeds) | default, all seeds | default, same seeds | variant - default, "
+        "same seeds (mean, per seed) |",
+        "|---:|---:|---:|---:|---|",
+    ]
+    for i, step in enumerate(steps):
+        if step not in base_steps:
+            continue
+        j = int(np.flatnonzero(base_steps == step)[0])
+        here, base_here = pearl[:, i][~np.isnan(pearl[:, i])], base[:, j][~np.isnan(base[:, j])]
+        diff = pearl[order, i] - base[paired, j]
+        shared = ~np.isnan(diff)
+        seeds = [base_runs[k]["seed"] for k in paired]
+        per_seed = ", ".join(f"seed {s} {d:+.1f}" for s, d, ok in zip(seeds, diff, shared, strict=True) if ok)
+        lines.append(
+            f"| {step} | {here.mean():.1f} ± {here.std():.1f} ({len(here)}) | {base_here.mean():.1f} ± "
+            f"{base_here.std():.1f} ({len(base_here)}) | {base[paired, j][shared].mean():.1f} | "
+            f"{diff[shared].mean():+.1f} ({per_seed}) |"
+        )
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="HalfCheetahVel-v0")
+    parser.add_argument("--runs-dir", type=Path, default=DEFAULT_RUNS, help="a variant's runs (see above)")
     args = parser.parse_args()
-    runs = load_runs(args.env)
+    runs = load_runs(args.env, args.runs_dir)
     if not runs:
-        raise SystemExit(f"no pearl_curve.py runs for {args.env} in {RESULTS / 'table3_runs'}")
+        raise SystemExit(f"no pearl_curve.py runs for {args.env} in {args.runs_dir}")
     steps, pearl = seed_curves(runs, "return")
     _, a2 = seed_curves(runs, "algorithm2_return")
-    stem = RESULTS / f"pearl_curve_{args.env.split('-v')[0]}"
+    variant = args.runs_dir.name if args.runs_dir.resolve() != DEFAULT_RUNS else ""
+    stem = RESULTS / f"pearl_curve_{args.env.split('-v')[0]}{'_' + variant if variant else ''}"
     plot(args.env, steps, {"PEARL protocol": pearl, "Algorithm 2": a2}, stem.with_suffix(".png"))
-    stem.with_suffix(".md").write_text(markdown(args.env, runs, steps, pearl, a2))
+    text = markdown(args.env, runs, steps, pearl, a2, variant)
+    base_runs = load_runs(args.env) if variant else []
+    if base_runs:
+        text += "\n" + "\n".join(comparison(runs, base_runs)) + "\n"
+    stem.with_suffix(".md").write_text(text)
+    print(text)
+    if variant:  # the headline (summary.json) is the default config's
+        return
     # the headline: every seed that reached the longest run's last evaluation (within 5%)
     full = [i for i, r in enumerate(runs) if r["curve"][-1]["env_steps"] >= 0.95 * steps[-1]]
     n_seeds, at, pearl_return = headline(steps, pearl[full])
@@ -174,7 +234,6 @@ def main() -> None:
         ],
     }
     update_summary(args.env, {"VIBMetaSAC": record})
-    print(stem.with_suffix(".md").read_text())
 
 
 if __name__ == "__main__":

@@ -111,3 +111,21 @@ def test_pearl_config_is_the_family_preset_for_a_bigger_machine_and_its_run_repo
         "HalfCheetahVel-v0", [record], steps, pearl_curve, report.seed_curves([record], "algorithm2_return")[1]
     )
     assert "Config (PEARL's preset for HalfCheetahVel-v0): nets default" in text and "batch default" in text
+
+
+def _run(seed: int, returns: list[float], **config) -> dict:
+    curve = [{"env_steps": 40_000 * (i + 1), "return": r} for i, r in enumerate(returns)]
+    return {"seed": seed, "env_id": "HalfCheetahVel-v0", "config": {"learning_rate": 1e-3, **config}, "curve": curve}
+
+
+def test_variant_report_pairs_the_default_configs_seeds_at_shared_steps():
+    report = _benchmark("pearl_curve_report")
+    base = [_run(0, [-100.0, -60.0]), _run(1, [-90.0, -50.0]), _run(2, [-80.0, -40.0])]
+    variant = [_run(1, [-95.0, -45.0, -30.0], learning_rate=3e-4), _run(0, [-110.0, -50.0, -35.0], learning_rate=3e-4)]
+    lines = report.comparison(variant, base)
+    assert "learning_rate 0.001 -> 0.0003" in lines[0]
+    rows = [line for line in lines if line.startswith("| 80000 |")]
+    # variant seeds 1 and 0 against the same seeds of the default (-50, -60): +5 and +10, listed by seed;
+    # 120k: no default run there
+    assert rows == ["| 80000 | -47.5 ± 2.5 (2) | -50.0 ± 8.2 (3) | -55.0 | +7.5 (seed 0 +10.0, seed 1 +5.0) |"]
+    assert not any(line.startswith("| 120000 |") for line in lines)
