@@ -87,6 +87,13 @@ def plot(env_id: str, steps: np.ndarray, curves: dict[str, np.ndarray], path: Pa
     save_curve_figure(fig, ax, path, f"VIBMetaSAC on {env_id} (mean ± 1 std over seeds)", "return on the test tasks")
 
 
+def run_commands(run: dict[str, Any]) -> str:
+    """The run's command, commit and date; a run resumed in later segments (``pearl_curve.py --resume``) lists
+    theirs after it."""
+    segments = run.get("segments", [{}])[1:]
+    return " then ".join(f"`{s['command']}` (commit {s['commit']}, {s['date']})" for s in [run, *segments])
+
+
 def markdown(
     env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: np.ndarray, a2: np.ndarray, variant: str = ""
 ) -> str:
@@ -100,7 +107,7 @@ def markdown(
         f"# VIBMetaSAC on {env_id}{f' (variant {variant})' if variant else ''}: meta-training curve, PEARL's "
         "protocol beside Algorithm 2",
         "",
-        "Commands: " + "; ".join(f"`{r['command']}` (commit {r['commit']}, {r['date']})" for r in runs),
+        "Commands: " + "; ".join(map(run_commands, runs)),
         "",
         "Machines: "
         + "; ".join(f"seed {r['seed']}: {r['machine']}" for r in runs)

@@ -129,3 +129,40 @@ def test_variant_report_pairs_the_default_configs_seeds_at_shared_steps():
     # 120k: no default run there
     assert rows == ["| 80000 | -47.5 ± 2.5 (2) | -50.0 ± 8.2 (3) | -55.0 | +7.5 (seed 0 +10.0, seed 1 +5.0) |"]
     assert not any(line.startswith("| 120000 |") for line in lines)
+
+
+@pytest.mark.slow
+def test_a_run_in_segments_continues_from_its_checkpoints_as_the_uninterrupted_run(tmp_path):
+    """A budget stop (here at the first iteration boundary), a segment that ends at its env steps and one that
+    extends them give the curve of one uninterrupted run: exact resumes, the budget stop's point dropped."""
+    pearl_curve = _benchmark("pearl_curve")
+    tasks = get_preset("HalfCheetahVel-v0")["n_train_tasks"]
+    first = tasks * TINY_SCHEDULE["initial_steps_per_task"]
+    iteration = 5 * (TINY_SCHEDULE["prior_steps"] + TINY_SCHEDULE["posterior_steps"])
+    overrides = json.dumps({**TINY_SCHEDULE, "n_test_tasks": 4, "buffer_size": 200})
+
+    def run(folder: str, env_steps: int, *extra: str) -> dict:
+        runs = tmp_path / folder
+        argv = ["--env", "HalfCheetahVel-v0", "--env-steps", str(env_steps), "--eval-every", str(2 * iteration)]
+        argv += ["--meta-kwargs", overrides, "--runs-dir", str(runs), "--models", str(runs)]
+        pearl_curve.main([*argv, "--checkpoints", str(runs / "checkpoints"), *extra])
+        return json.loads((runs / "HalfCheetahVel_VIBMetaSAC_seed0.json").read_text())
+
+    straight = run("straight", first + 3 * iteration)
+    stopped = run("segments", first + 3 * iteration, "--budget-minutes", "0")
+    assert not stopped["complete"] and stopped["curve"][-1]["segment_end"]
+    run("segments", first + iteration, "--resume")
+    segmented = run("segments", first + 3 * iteration, "--resume")
+
+    assert [s["stopped_by"] for s in segmented["segments"]] == ["budget", "env_steps", "env_steps"]
+    assert [s["env_steps_start"] for s in segmented["segments"]] == [0, 0, first + iteration]
+    assert segmented["complete"] and not any(p.get("segment_end") for p in segmented["curve"])
+    steps = [p["env_steps"] for p in straight["curve"]]
+    assert steps == [p["env_steps"] for p in segmented["curve"]] and steps[-1] == first + 3 * iteration
+    for key in ("updates", "return", "algorithm2_return"):
+        assert [p[key] for p in segmented["curve"]] == pytest.approx([p[key] for p in straight["curve"]]), key
+
+    with pytest.raises(SystemExit, match=r"This run exists.*--resume"):
+        run("segments", first + 3 * iteration)
+    with pytest.raises(SystemExit, match=r"Cannot resume .*gradient_steps: run 2, given 3"):
+        run("segments", first + 4 * iteration, "--resume", "--gradient-steps", "3")
