@@ -9,7 +9,7 @@ its budget keeps what it measured) one JSON in the shape that ``benchmarks/table
 
     benchmarks/results/table3_runs/<family>_VIBMetaSAC_seed<k>.json
     {"method", "env_id", "seed", "config", "command", "machine", "date", "commit", "complete",
-     "curve": [{"env_steps", "return" (PEARL protocol), "algorithm2_return", ...}, ...]}
+     "curve": [{"env_steps", "return" (PEARL protocol), "algorithm2_return", ...}, ...], "segments": [...]}
 
     python benchmarks/pearl_curve.py --env HalfCheetahVel-v0 --seed 0 --budget-minutes 80
 
@@ -235,7 +235,7 @@ def open_run(
         )
     if found is None or found[1] is None:
         if args.resume:
-            print(f"--resume: no checkpoint in {checkpoints}, starting fresh ({path} is replaced if it exists)")
+            print(f"--resume: no model and replay buffer in {checkpoints}, starting fresh (replacing {path} if any)")
         model = VIBMetaSAC("MlpPolicy", env, seed=args.seed, device=args.device, **copy.deepcopy(kwargs))
         header = {"method": "VIBMetaSAC", "env_id": args.env, "seed": args.seed, "config": config}
         protocol = (
