@@ -37,6 +37,7 @@ DEFAULT_RUNS = RESULTS / "table3_runs"  # the default config's seeds, which Tabl
 # A public PEARL reimplementation's logs on HalfCheetahVel (same env, same metric): (env steps, return)
 PEARL_ANCHORS = {"HalfCheetahVel-v0": [(500_000, -41.9), (780_000, -37.3)]}
 TARGETS = {"HalfCheetahVel-v0": (500_000, -45.0)}
+TARGET_SEEDS = 3
 
 
 def load_runs(env_id: str, runs_dir: Path = DEFAULT_RUNS) -> list[dict[str, Any]]:
@@ -151,9 +152,12 @@ def markdown(
         reached = [s for s, v, ok in zip(steps, np.nanmean(pearl, axis=0), n_all, strict=True) if ok and v >= target]
         reached = [s for s in reached if s <= at]
         verdict = f"reached at {reached[0]} env steps" if reached else "not reached by the mean of all seeds"
+        if len(runs) < TARGET_SEEDS:  # a mean over fewer seeds does not judge it
+            verdict = f"not judged yet ({len(runs)} of {TARGET_SEEDS} seeds; the mean of these: {verdict})"
         lines += [
             "",
-            f"Target (issue 11): mean over 3 seeds >= {target} at <= {at} env steps with PEARL's protocol: {verdict} "
+            f"Target (issue 11): mean over {TARGET_SEEDS} seeds >= {target} at <= {at} env steps with PEARL's "
+            f"protocol: {verdict} "
             f"({len(runs)} seed(s), {sum(r['complete'] for r in runs)} of them run to the full budget). PEARL's "
             "reimplementation logs: " + ", ".join(f"{v} at {s}" for s, v in PEARL_ANCHORS.get(env_id, [])),
         ]
