@@ -166,3 +166,32 @@ def test_a_run_in_segments_continues_from_its_checkpoints_as_the_uninterrupted_r
         run("segments", first + 3 * iteration)
     with pytest.raises(SystemExit, match=r"Cannot resume .*gradient_steps: run 2, given 3"):
         run("segments", first + 4 * iteration, "--resume", "--gradient-steps", "3")
+
+
+def test_the_target_is_judged_on_three_seeds_only():
+    report = _benchmark("pearl_curve_report")
+    config = {
+        "meta_batch_size": 8,
+        "gradient_steps": 800,
+        "tasks_per_iteration": 5,
+        "prior_steps": 200,
+        "posterior_steps": 200,
+        "initial_steps_per_task": 400,
+        "n_test_tasks": 30,
+    }
+    meta = {"command": "python benchmarks/pearl_curve.py", "commit": "abc", "date": "today", "machine": "here"}
+    runs = []
+    for seed in range(3):
+        run = {**_run(seed, [-100.0, -40.0], **config), **meta, "complete": True}
+        for p in run["curve"]:
+            p.update(updates=1, algorithm2_return=p["return"], algorithm2_curve=[0, -50], algorithm2_curve_ci95=[0, 1])
+        runs.append(run)
+
+    def verdict(runs: list[dict]) -> str:
+        steps, pearl = report.seed_curves(runs, "return")
+        algorithm2 = report.seed_curves(runs, "algorithm2_return")[1]
+        text = report.markdown("HalfCheetahVel-v0", runs, steps, pearl, algorithm2)
+        return next(line for line in text.splitlines() if line.startswith("Target"))
+
+    assert "protocol: reached at 80000 env steps (3 seed(s)" in verdict(runs)
+    assert "protocol: not judged yet (2 of 3 seeds; the mean of these: reached at 80000" in verdict(runs[:2])
