@@ -14,12 +14,13 @@ its budget keeps what it measured) one JSON in the shape that ``benchmarks/table
     python benchmarks/pearl_curve.py --env HalfCheetahVel-v0 --seed 0 --budget-minutes 80
 
 A run longer than one session's budget runs in *segments*: the budget stops a segment at an iteration boundary,
-after a checkpoint (the model and its replay buffer, ``--checkpoints``/<family>_VIBMetaSAC_seed<k>/, also written
-every ``--checkpoint-minutes``; too big for git), and ``--resume`` continues it exactly where the checkpoint
-stands (the RNG states too), keeping the points measured before it; ``--env-steps`` may grow between segments,
-the config may not. The JSON's ``segments`` list each one's command, machine, date, budget, env steps and what
-stopped it; a point measured where a budget stopped a segment carries ``"segment_end": true`` and is measured
-again by the schedule when the run resumes. Without ``--resume`` an existing run is refused::
+after a checkpoint (the model and its replay buffer in ``<runs dir>/checkpoints/<family>_VIBMetaSAC_seed<k>/``
+beside the run's JSON, also written every ``--checkpoint-minutes``; too big for git, which ignores it), and
+``--resume`` continues it exactly where the checkpoint stands (the RNG states too), keeping the points measured
+before it; ``--env-steps`` may grow between segments, the config may not. The JSON's ``segments`` list each one's
+command, machine, date, budget, env steps and what stopped it; a point measured where a budget stopped a segment
+carries ``"segment_end": true`` and is measured again by the schedule when the run resumes. Without ``--resume`` an
+existing run is refused::
 
     python benchmarks/pearl_curve.py --env HalfCheetahVel-v0 --seed 0 --budget-minutes 135 --env-steps 780000 --resume
 
@@ -60,7 +61,6 @@ from sb3_vib.callbacks import MetaEvalCallback
 from sb3_vib.persistence import IterationCheckpointCallback, latest_checkpoint
 
 RESULTS = Path(__file__).resolve().parent / "results" / "table3_runs"
-CHECKPOINTS = Path("pearl_curve_checkpoints")
 
 
 def eval_schedule(first: int, budget: int, every: int) -> list[int]:
@@ -169,7 +169,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--models", type=Path, default=Path("pearl_curve_models"), help="folder for the final .zip")
     parser.add_argument("--runs-dir", type=Path, default=RESULTS, help="folder of the run JSON")
     parser.add_argument("--resume", action="store_true", help="continue the run from its checkpoint (if it has one)")
-    parser.add_argument("--checkpoints", type=Path, default=CHECKPOINTS, help="folder of the runs' checkpoints")
     parser.add_argument("--checkpoint-minutes", type=float, default=10.0, help="checkpoint so often (wall clock)")
     args = parser.parse_args(argv)
     th.set_num_threads(1)
@@ -182,7 +181,7 @@ def main(argv: list[str] | None = None) -> None:
     config = json.loads(json.dumps({**config, "config_name": args.config}))  # as the JSON holds it
     command = "python benchmarks/pearl_curve.py " + shlex.join(sys.argv[1:] if argv is None else argv)
     path = run_path(args.env, "VIBMetaSAC", args.seed, args.runs_dir)  # the name table3_report.py reads
-    checkpoints = args.checkpoints / run_name(args.env, "VIBMetaSAC", args.seed)
+    checkpoints = args.runs_dir / "checkpoints" / run_name(args.env, "VIBMetaSAC", args.seed)  # this run's only
     env = make_vec_env(args.env, n_envs=cfg["n_envs"], seed=args.seed)
     model, record = open_run(args, env, kwargs, config, command, path, checkpoints)
     resumed = bool(record["segments"])  # (a run stopped before its first env step resumes at 0)

@@ -145,12 +145,14 @@ def test_a_run_in_segments_continues_from_its_checkpoints_as_the_uninterrupted_r
         runs = tmp_path / folder
         argv = ["--env", "HalfCheetahVel-v0", "--env-steps", str(env_steps), "--eval-every", str(2 * iteration)]
         argv += ["--meta-kwargs", overrides, "--runs-dir", str(runs), "--models", str(runs)]
-        pearl_curve.main([*argv, "--checkpoints", str(runs / "checkpoints"), *extra])
+        pearl_curve.main([*argv, *extra])
         return json.loads((runs / "HalfCheetahVel_VIBMetaSAC_seed0.json").read_text())
 
     straight = run("straight", first + 3 * iteration)
     stopped = run("segments", first + 3 * iteration, "--budget-minutes", "0")
     assert not stopped["complete"] and stopped["curve"][-1]["segment_end"]
+    # the checkpoint lives beside its run's JSON: another --runs-dir (a config variant) has its own
+    assert list((tmp_path / "segments" / "checkpoints" / "HalfCheetahVel_VIBMetaSAC_seed0").glob("*.zip"))
     run("segments", first + iteration, "--resume")
     segmented = run("segments", first + 3 * iteration, "--resume")
 
