@@ -152,8 +152,9 @@ def markdown(
         reached = [s for s, v, ok in zip(steps, np.nanmean(pearl, axis=0), n_all, strict=True) if ok and v >= target]
         reached = [s for s in reached if s <= at]
         verdict = f"reached at {reached[0]} env steps" if reached else "not reached by the mean of all seeds"
-        if len(runs) < TARGET_SEEDS:  # a mean over fewer seeds does not judge it
-            verdict = f"not judged yet ({len(runs)} of {TARGET_SEEDS} seeds; the mean of these: {verdict})"
+        done = sum(r["curve"][-1]["env_steps"] >= at for r in runs)  # seeds that ran to the target's env steps
+        if done < TARGET_SEEDS:  # a mean over fewer seeds does not judge it
+            verdict = f"not judged yet ({done} of {TARGET_SEEDS} seeds at {at}; the mean so far: {verdict})"
         lines += [
             "",
             f"Target (issue 11): mean over {TARGET_SEEDS} seeds >= {target} at <= {at} env steps with PEARL's "

@@ -170,8 +170,9 @@ def test_a_run_in_segments_continues_from_its_checkpoints_as_the_uninterrupted_r
         run("segments", first + 4 * iteration, "--resume", "--gradient-steps", "3")
 
 
-def test_the_target_is_judged_on_three_seeds_only():
+def test_the_target_is_judged_on_three_seeds_only(monkeypatch):
     report = _benchmark("pearl_curve_report")
+    monkeypatch.setitem(report.TARGETS, "HalfCheetahVel-v0", (80_000, -45.0))
     config = {
         "meta_batch_size": 8,
         "gradient_steps": 800,
@@ -196,4 +197,6 @@ def test_the_target_is_judged_on_three_seeds_only():
         return next(line for line in text.splitlines() if line.startswith("Target"))
 
     assert "protocol: reached at 80000 env steps (3 seed(s)" in verdict(runs)
-    assert "protocol: not judged yet (2 of 3 seeds; the mean of these: reached at 80000" in verdict(runs[:2])
+    assert "protocol: not judged yet (2 of 3 seeds at 80000; the mean so far: reached at 80000" in verdict(runs[:2])
+    runs[2]["curve"] = runs[2]["curve"][:1]  # a third seed stopped at 40k
+    assert "protocol: not judged yet (2 of 3 seeds at 80000; the mean so far: not reached" in verdict(runs)
