@@ -58,7 +58,7 @@ from table3_record import config_mismatch, run_metadata, run_name, run_path
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import VIBMetaSAC
 from sb3_vib.callbacks import MetaEvalCallback
-from sb3_vib.persistence import IterationCheckpointCallback, latest_checkpoint
+from sb3_vib.persistence import IterationCheckpointCallback, atomic_write, latest_checkpoint
 
 RESULTS = Path(__file__).resolve().parent / "results" / "table3_runs"
 
@@ -118,11 +118,9 @@ class CurveCallback(BaseCallback):
                 **({"segment_end": True} if segment_end else {}),  # off the schedule: where a budget stopped
             }
         )
-        self.record["segments"][-1].update(env_steps_end=int(self.num_timesteps), wall_s=self.segment_wall_s())
+        wall_s = round(time.time() - self.start, 1)
+        self.record["segments"][-1].update(env_steps_end=int(self.num_timesteps), wall_s=wall_s)
         write(self.record, self.path)
-
-    def segment_wall_s(self) -> float:
-        return round(time.time() - self.start, 1)
 
 
 class SegmentCheckpoint(IterationCheckpointCallback):
@@ -145,9 +143,8 @@ class SegmentCheckpoint(IterationCheckpointCallback):
 
 
 def write(record: dict[str, Any], path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(record, indent=1))
-    return path
+    """The run JSON, atomically: a resumed run keeps its points from it, so a kill mid-write must not truncate it."""
+    return atomic_write(path, "json", lambda tmp: tmp.write_text(json.dumps(record, indent=1)))
 
 
 def main(argv: list[str] | None = None) -> None:

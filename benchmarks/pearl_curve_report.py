@@ -178,8 +178,10 @@ def comparison(runs: list[dict[str, Any]], base_runs: list[dict[str, Any]]) -> l
     the default's seeds, and the default's seeds that the variant also ran (the paired difference)."""
     steps, pearl = seed_curves(runs, "return")
     base_steps, base = seed_curves(base_runs, "return")
-    paired = [i for i, r in enumerate(base_runs) if r["seed"] in {v["seed"] for v in runs}]
-    order = [next(i for i, v in enumerate(runs) if v["seed"] == base_runs[j]["seed"]) for j in paired]
+    by_seed = {r["seed"]: i for i, r in enumerate(runs)}
+    paired = [j for j, r in enumerate(base_runs) if r["seed"] in by_seed]  # the default's runs of shared seeds
+    order = [by_seed[base_runs[j]["seed"]] for j in paired]  # the variant's runs of those seeds
+    seeds = [base_runs[j]["seed"] for j in paired]
     lines = [
         f"Variant against the default config (`{DEFAULT_RUNS.relative_to(RESULTS.parent.parent)}`), PEARL protocol: "
         f"{config_difference(runs, base_runs)}.",
@@ -195,7 +197,6 @@ def comparison(runs: list[dict[str, Any]], base_runs: list[dict[str, Any]]) -> l
         here, base_here = pearl[:, i][~np.isnan(pearl[:, i])], base[:, j][~np.isnan(base[:, j])]
         diff = pearl[order, i] - base[paired, j]
         shared = ~np.isnan(diff)
-        seeds = [base_runs[k]["seed"] for k in paired]
         per_seed = ", ".join(f"seed {s} {d:+.1f}" for s, d, ok in zip(seeds, diff, shared, strict=True) if ok)
         lines.append(
             f"| {step} | {here.mean():.1f} ± {here.std():.1f} ({len(here)}) | {base_here.mean():.1f} ± "
