@@ -36,6 +36,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))
 from sample_efficiency import machine
 
+from sb3_vib.persistence import atomic_write
+
 CHECKPOINT_FORMAT = 1
 # config keys that say how long this segment runs, not what the run is
 SEGMENT_KEYS = ("budget_minutes", "max_env_steps", "max_iterations", "checkpoint_minutes", "resume", "runs_dir")
@@ -101,13 +103,6 @@ def config_mismatch(saved: dict[str, Any], given: dict[str, Any]) -> dict[str, t
         elif a != b:
             differ[k] = (a, b)
     return differ
-
-
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
 
 
 class RunRecord:
@@ -216,8 +211,9 @@ class RunRecord:
         self.data["complete"] = complete
         self.saved_at = time.time()
         saved = {"format": CHECKPOINT_FORMAT, "header": self.header, "state": state, "record": self.data}
-        _atomic_write(self.checkpoint, lambda tmp: torch.save(saved, tmp))
-        _atomic_write(self.path, lambda tmp: tmp.write_text(json.dumps(self.data, indent=1) + "\n"))
+        # the product's writer (sb3_vib.persistence): temp file, fsync, rename, signals deferred meanwhile
+        atomic_write(self.checkpoint, "pt", lambda tmp: torch.save(saved, tmp))
+        atomic_write(self.path, "json", lambda tmp: tmp.write_text(json.dumps(self.data, indent=1) + "\n"))
 
 
 def snapshot(state: dict[str, Any]) -> dict[str, Any]:
