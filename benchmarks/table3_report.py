@@ -384,19 +384,20 @@ def run_totals(run: dict[str, Any]) -> dict[str, Any]:
     """A run's segments, budget, iterations, meta-train env steps and wall time, summed over its segments
     (``table3.py`` writes a ``segments`` list; a run without one is one segment, read from its last point)."""
     last = run["curve"][-1]
+    iterations = last.get("iterations", last.get("updates", "—"))  # VIBMetaSAC's points count updates
     segments = run.get("segments") or []
     if not segments:
         return {
             "segments": 1,
             "budget_minutes": run.get("config", {}).get("budget_minutes", run.get("budget_minutes", "—")),
-            "iterations": last.get("iterations", last.get("updates", "—")),
+            "iterations": iterations,
             "env_steps": last["env_steps"],
             "wall_s": last.get("wall_s", "—"),
         }
     return {
         "segments": len(segments),
         "budget_minutes": round(sum(s["budget_minutes"] for s in segments), 1),
-        "iterations": segments[-1]["iterations_end"],
+        "iterations": segments[-1].get("iterations_end", iterations),
         "env_steps": segments[-1]["env_steps_end"],
         "wall_s": round(sum(s["wall_s"] for s in segments), 1),
     }
@@ -404,13 +405,11 @@ def run_totals(run: dict[str, Any]) -> dict[str, Any]:
 
 def segment_rates(run: dict[str, Any]) -> str:
     """Each segment's env steps per wall second and wall seconds per iteration, with its commit ("—" for a run
-    without a ``segments`` list)."""
+    without a ``segments`` list, and per iteration for a resumed VIBMetaSAC run, whose segments count env steps)."""
     rates = []
     for seg in run.get("segments") or []:
-        steps, iterations = (
-            seg["env_steps_end"] - seg["env_steps_start"],
-            seg["iterations_end"] - seg["iterations_start"],
-        )
+        steps = seg["env_steps_end"] - seg["env_steps_start"]
+        iterations = seg.get("iterations_end", 0) - seg.get("iterations_start", 0)
         per_iteration = f"{seg['wall_s'] / iterations:,.1f}" if iterations else "—"
         rates.append(f"{steps / seg['wall_s']:,.0f}, {per_iteration} ({seg['commit'][:7]})")
     return "; ".join(rates) or "—"

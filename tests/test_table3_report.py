@@ -149,6 +149,11 @@ def test_report_sums_a_runs_segments():
         "env_steps": 5,
         "wall_s": 9.0,
     }
+    # a resumed pearl_curve.py run: its segments count env steps only; its points count updates
+    vib = {"env_steps_start": 0, "env_steps_end": 362_000, "budget_minutes": 140, "wall_s": 8000.0, "commit": "ab12"}
+    resumed = {"curve": [{"env_steps": 500_000, "updates": 184_000}], "segments": [vib, {**vib, "wall_s": 4000.0}]}
+    assert report.run_totals(resumed)["iterations"] == 184_000
+    assert report.segment_rates(resumed) == "45, — (ab12); 90, — (ab12)"
 
 
 def test_report_gives_each_segments_rate_with_its_commit():
