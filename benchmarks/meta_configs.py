@@ -21,7 +21,9 @@ num_train_steps_per_itr                scaled with the steps  PEARL's updates pe
                                                               0.4 (cheetah-vel: 2000 / 5000), 0.8
                                                               (ant-dir, walker-rand-params,
                                                               humanoid-dir: 4000 / 5000)
-lr 3e-4                                1e-3                   fewer updates in a budget
+lr 3e-4                                1e-3; HalfCheetahVel   1e-3: fewer updates in a budget;
+                                       3e-4                   HalfCheetahVel: PEARL's, measured
+                                                              better at 500k (below)
 replay 1e6 per task                    what the budget fills  memory (100 tasks x 1e6 would not fit)
 =====================================  =====================  ======================================
 
@@ -29,9 +31,14 @@ Kept from PEARL: context batch (``embedding_batch_size``), ``use_next_obs_in_con
 ``kl_lambda`` 0.1, latent 5, discount 0.99, tau 0.005, the task split, horizon 200, 5 tasks per iteration.
 Per family (PEARL's closest config; the task split is the family's default in ``sb3_vib.envs``):
 
-- HalfCheetahVel-v0: cheetah-vel. 100 train / 30 test velocities. Meta-batch 8, context 100, 800 updates.
+- HalfCheetahVel-v0: cheetah-vel. 100 train / 30 test velocities. Meta-batch 8, context 100, 800 updates, and
+  PEARL's lr 3e-4 (``HALFCHEETAHVEL_LR``): on 3 seeds it reached -43.1 ± 3.3 at 500k env steps against lr 1e-3's
+  -49.6 ± 2.6 (higher on every seed), and was behind it until ~300k (-200.6 against -100.5 at 80k;
+  ``benchmarks/results/pearl_curve_HalfCheetahVel_lr1e-3.md``). The product's CPU preset
+  (``HALFCHEETAHVEL_CPU``, 100k steps in the zoo's ``vibmeta_cpu.yml``) keeps 1e-3, which is ahead at that budget.
 - Walker2dVel-v0: not in PEARL; cheetah-vel's schedule (the same kind of task: a target velocity in the reward,
-  context (s, a, r), 100 / 30 tasks), so exactly the HalfCheetahVel entry on the walker.
+  context (s, a, r), 100 / 30 tasks), so the HalfCheetahVel entry on the walker, at lr 1e-3 (its runs'; lr 3e-4 is
+  not measured there).
 - AntFwdBack-v0: ant-dir (``n_train_tasks`` = ``n_eval_tasks`` = 2). The family has only 2 tasks, forward and
   backward, and its split trains and tests on both (as PEARL does): there is no held-out task. Meta-batch 2
   (both tasks), context 256, 1600 updates; 5 tasks per iteration drawn with replacement from the 2, as PEARL's
@@ -76,13 +83,15 @@ def _entry(meta_kwargs: dict[str, Any], n_envs: int = 5, n_eval_envs: int = 5) -
     return {"meta_kwargs": meta_kwargs, "n_envs": n_envs, "n_eval_envs": n_eval_envs}
 
 
+# PEARL's learning rate: HalfCheetahVel's config (the other families were measured at HALFCHEETAHVEL_CPU's 1e-3)
+HALFCHEETAHVEL_LR = 3e-4
 # PEARL's 4000 updates per 5 x 1000 env steps (ant-dir, walker-rand-params, humanoid-dir) at 5 x 400 steps
 UPDATES_08 = 1600
 
 META_CONFIGS: dict[str, dict[str, Any]] = {
     # what `make demo` and the learning test run, with 4x their updates (42.4k in 50k env steps)
     "PointGoal-v0": _entry({**pointgoal_cpu_kwargs(), "gradient_steps": 800}, n_envs=10),
-    "HalfCheetahVel-v0": _entry(cpu_scaled("HalfCheetahVel-v0")),
+    "HalfCheetahVel-v0": _entry(cpu_scaled("HalfCheetahVel-v0", learning_rate=HALFCHEETAHVEL_LR)),
     "Walker2dVel-v0": _entry(cpu_scaled("Walker2dVel-v0")),
     "AntFwdBack-v0": _entry(
         cpu_scaled(

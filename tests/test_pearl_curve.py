@@ -49,6 +49,22 @@ def test_config_keeps_pearls_task_split_context_and_updates_per_env_step(env_id)
     assert kwargs["context_batch_size"] == reference["context_batch_size"]
 
 
+def test_committed_headline_runs_are_the_current_family_configs():
+    """summary.json, Table 3 and the curve reports read benchmarks/results/table3_runs: each VIBMetaSAC run there
+    must have run its family's meta_configs entry (HalfCheetahVel's at PEARL's lr 3e-4), up to the updates a run's
+    ``--gradient-steps`` names, so that the config a user reruns is the one the headline numbers measured."""
+    configs = _benchmark("meta_configs")
+    runs = sorted((Path(__file__).parents[1] / "benchmarks/results/table3_runs").glob("*_VIBMetaSAC_seed*.json"))
+    assert runs
+    for path in runs:
+        run = json.loads(path.read_text())
+        kwargs = configs.meta_config(run["env_id"])["meta_kwargs"]
+        differ = {k for k, v in kwargs.items() if run["config"].get(k) != v}
+        allowed = {"gradient_steps"} if "--gradient-steps" in run["command"] else set()
+        assert differ <= allowed, (path.name, differ)
+    assert configs.meta_config("HalfCheetahVel-v0")["meta_kwargs"]["learning_rate"] == 3e-4
+
+
 def test_antfwdback_trains_on_both_directions_and_tests_each_four_times():
     cfg = _benchmark("meta_configs").meta_config("AntFwdBack-v0")
     kwargs = cfg["meta_kwargs"]
