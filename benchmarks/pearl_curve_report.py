@@ -11,7 +11,7 @@ evaluation steps they share.
 A config variant (``pearl_curve.py --meta-kwargs ... --runs-dir benchmarks/results/pearl_curve_runs/<name>``) is
 reported apart, beside the default config's seeds at the same env steps, and leaves summary.json alone::
 
-    python benchmarks/pearl_curve_report.py --runs-dir benchmarks/results/pearl_curve_runs/lr3e-4
+    python benchmarks/pearl_curve_report.py --runs-dir benchmarks/results/pearl_curve_runs/lr1e-3
 
 writes ``benchmarks/results/pearl_curve_<family>_<name>.md`` and ``.png``.
 """
