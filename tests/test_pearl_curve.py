@@ -53,15 +53,14 @@ def test_committed_headline_runs_are_the_current_family_configs():
     """summary.json, Table 3 and the curve reports read benchmarks/results/table3_runs: each VIBMetaSAC run there
     must have run its family's meta_configs entry (HalfCheetahVel's at PEARL's lr 3e-4), up to the updates a run's
     ``--gradient-steps`` names, so that the config a user reruns is the one the headline numbers measured."""
-    configs = _benchmark("meta_configs")
-    runs = sorted((Path(__file__).parents[1] / "benchmarks/results/table3_runs").glob("*_VIBMetaSAC_seed*.json"))
-    assert runs
-    for path in runs:
-        run = json.loads(path.read_text())
+    configs, report = _benchmark("meta_configs"), _benchmark("pearl_curve_report")
+    runs = [run for env_id in configs.META_CONFIGS for run in report.load_runs(env_id)]  # what the reports read
+    assert len(runs) >= 3
+    for run in runs:
         kwargs = configs.meta_config(run["env_id"])["meta_kwargs"]
         differ = {k for k, v in kwargs.items() if run["config"].get(k) != v}
         allowed = {"gradient_steps"} if "--gradient-steps" in run["command"] else set()
-        assert differ <= allowed, (path.name, differ)
+        assert differ <= allowed, (run["env_id"], run["seed"], differ)
     assert configs.meta_config("HalfCheetahVel-v0")["meta_kwargs"]["learning_rate"] == 3e-4
 
 
