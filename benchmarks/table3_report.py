@@ -14,9 +14,11 @@ Definitions (written into table3.md):
   steps, each seed's curve interpolated (linearly in log steps) onto the union of their meta-test steps, within
   the steps every seed reached.
 - A baseline's asymptote: the mean of its mean curve over its last ``max(2, ceil(10%))`` meta-test points. Its
-  steps to the asymptote: the first meta-test point at which the mean curve reaches it. It has *plateaued* when
-  that window's mean exceeds the mean of the window of equal size before it by at most 5% of the curve's rise
-  (asymptote minus first point); else its asymptote is not reached yet and the ratio is marked a lower bound.
+  steps to the asymptote: the first meta-test point at which the mean curve reaches it. It has *plateaued* when,
+  on the curve interpolated linearly in log steps, its mean over the last tenth of its log-step span exceeds its
+  mean over the tenth before by at most 5% of the curve's rise (asymptote minus first point); else its asymptote is
+  not reached yet and the ratio is marked a lower bound. The check spans log steps, not meta-test points, so that
+  it does not depend on where runs placed their meta-tests (a resumed run adds one at each segment's end).
 - Ratio (Section 4.2): a baseline's steps to its asymptote / the steps at which VIBMetaSAC's mean curve (PEARL
   protocol ``return``) first reaches that return. Also a lower bound when VIBMetaSAC reaches it at its first
   meta-test point, marked "at VIBMetaSAC's first meta-test" (summary.json: ``times_at_first_meta_test`` lists those
@@ -66,6 +68,8 @@ BASELINES = ("MAML-TRPO", "ProMP", "RL2")
 OURS = "VIBMetaSAC"
 ALGORITHM2 = "algorithm2_return"  # VIBMetaSAC's second reading of each meta-test (pearl_curve.py writes both)
 PLATEAU_TOLERANCE = 0.05
+PLATEAU_SPAN = 0.1  # the plateau check's window: a tenth of the curve's log-step span
+PLATEAU_GRID = 201  # evenly spaced log steps the check averages over (20 per window)
 README_BEGIN = "<!-- the table below is written by benchmarks/table3_report.py --readme README.md -->"
 README_END = "<!-- end of table3_report.py's table -->"
 
@@ -101,16 +105,31 @@ def asymptote(steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
     """The asymptote of a mean curve, the steps that first reach it, and whether the curve has plateaued."""
     window = max(2, math.ceil(0.1 * len(mean)))
     value = float(mean[-window:].mean())
-    before = mean[-2 * window : -window]
     rise = value - float(mean[0])
-    plateaued = bool(len(before) and value - float(before.mean()) <= PLATEAU_TOLERANCE * abs(rise))
     reached = int(np.flatnonzero(mean >= value)[0])
     return {
         "asymptotic_return": value,
         "steps_to_asymptote": int(steps[reached]),
-        "plateaued": plateaued,
+        "plateaued": len(mean) > 2 and last_span_gain(steps, mean) <= PLATEAU_TOLERANCE * abs(rise),
         "learned": rise > 0,
     }
+
+
+def last_span_gain(steps: np.ndarray, mean: np.ndarray) -> float:
+    """The curve's mean over the last ``PLATEAU_SPAN`` of its log-step span minus its mean over the span before.
+
+    Both means are taken on the curve interpolated linearly in log steps (as seeds are merged) at evenly spaced log
+    steps, so they weigh each stretch of log steps alike however densely runs placed their meta-tests there: counted
+    in meta-test points, the extra points at the ends of a resumed run's segments would shrink the window to a short
+    stretch of steps on which a still-rising curve looks flat.
+    """
+    log_steps = np.log(steps)
+    grid = np.linspace(log_steps[0], log_steps[-1], PLATEAU_GRID)
+    curve = np.interp(grid, log_steps, mean)
+    span = PLATEAU_SPAN * (log_steps[-1] - log_steps[0])
+    last = grid >= log_steps[-1] - span
+    before = (grid >= log_steps[-1] - 2 * span) & ~last
+    return float(curve[last].mean() - curve[before].mean())
 
 
 def first_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> tuple[int | None, bool]:

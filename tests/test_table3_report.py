@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -79,6 +80,22 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     report.merge_summary(summary, "Z-v0", report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]}))
     merged = json.loads(summary.read_text())
     assert merged["Z-v0"]["times_at_first_meta_test"] == ["ProMP"] and merged["Z-v0"]["times_lower_bound"]
+
+
+def test_plateau_check_is_not_fooled_by_the_meta_tests_of_resumed_segments():
+    """A curve rising 10 per decade stays rising when segment ends add meta-tests close together near its end."""
+    report = _report()
+    steps = [10**k for k in range(1, 11)]
+    returns = [-100.0 + 10 * k for k in range(10)]
+    dense = [int(10**9.96), int(10**9.97), int(10**9.98), int(10**9.99)]  # four segment ends before 1e10
+    curve = sorted([*zip(steps, returns, strict=True), *((s, -10 - 10 * (10 - math.log10(s))) for s in dense)])
+    run = _run("MAML-TRPO", [s for s, _ in curve], [r for _, r in curve])
+    record = report.family_results({"MAML-TRPO": [run]})["methods"]["MAML-TRPO"]
+    assert not record["plateaued"]  # counted in points, its last 2 against the 2 before differ by 0.2 (< 5% of 90)
+    assert record["asymptotic_return"] == pytest.approx(-10.05)
+    flat_end = [*returns[:6], -40, -40, -40, -40]  # rises to -40 by 1e7, then flat
+    record = report.family_results({"ProMP": [_run("ProMP", steps, flat_end)]})["methods"]["ProMP"]
+    assert record["plateaued"] and record["asymptotic_return"] == -40
 
 
 def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_path, monkeypatch):
