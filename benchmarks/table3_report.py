@@ -107,16 +107,19 @@ def asymptote(steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
     value = float(mean[-window:].mean())
     rise = value - float(mean[0])
     reached = int(np.flatnonzero(mean >= value)[0])
+    last, before = last_span_means(steps, mean) if len(mean) > 2 else (None, None)
+    tolerance = PLATEAU_TOLERANCE * abs(rise)
     return {
         "asymptotic_return": value,
         "steps_to_asymptote": int(steps[reached]),
-        "plateaued": len(mean) > 2 and last_span_gain(steps, mean) <= PLATEAU_TOLERANCE * abs(rise),
+        "plateaued": last is not None and last - before <= tolerance,
         "learned": rise > 0,
+        "plateau_check": {"last_tenth": last, "tenth_before": before, "tolerance": tolerance},
     }
 
 
-def last_span_gain(steps: np.ndarray, mean: np.ndarray) -> float:
-    """The curve's mean over the last ``PLATEAU_SPAN`` of its log-step span minus its mean over the span before.
+def last_span_means(steps: np.ndarray, mean: np.ndarray) -> tuple[float, float]:
+    """The curve's means over the last ``PLATEAU_SPAN`` of its log-step span and over the span before it.
 
     Both means are taken on the curve interpolated linearly in log steps (as seeds are merged) at evenly spaced log
     steps, so they weigh each stretch of log steps alike however densely runs placed their meta-tests there: counted
@@ -129,7 +132,7 @@ def last_span_gain(steps: np.ndarray, mean: np.ndarray) -> float:
     span = PLATEAU_SPAN * (log_steps[-1] - log_steps[0])
     last = grid >= log_steps[-1] - span
     before = (grid >= log_steps[-1] - 2 * span) & ~last
-    return float(curve[last].mean() - curve[before].mean())
+    return float(curve[last].mean()), float(curve[before].mean())
 
 
 def first_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> tuple[int | None, bool]:
@@ -312,6 +315,8 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
             )
     lines += [
         "",
+        *plateau_table(families),
+        "",
         "## Runs",
         "",
         "A run resumed across sessions (`table3.py --resume`) lists its segments' totals and its first command, "
@@ -332,6 +337,26 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
                     f"{r['machine']} | {r['date']} | {r['commit'][:12]} |"
                 )
     return "\n".join(lines) + "\n"
+
+
+def plateau_table(families: dict[str, Any]) -> list[str]:
+    """table3.md's lines giving each baseline's plateau check: its two log-step tenths' means, gain and tolerance."""
+    lines = [
+        "The plateau check of each baseline (means of its mean curve over the last two tenths of its log-step span):",
+        "",
+        "| family | method | mean over the tenth before | mean over the last tenth | gain | tolerance (5% of rise) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for env_id in _families_with_runs(families):
+        for method, rec in families[env_id]["methods"].items():
+            check = rec.get("plateau_check")
+            if check is not None and check["last_tenth"] is not None:
+                gain = check["last_tenth"] - check["tenth_before"]
+                lines.append(
+                    f"| {env_id} | {method} | {_fmt(check['tenth_before'])} | {_fmt(check['last_tenth'])} | "
+                    f"{_fmt(gain)} | {_fmt(check['tolerance'])} |"
+                )
+    return lines
 
 
 def readme_table(families: dict[str, Any]) -> str:

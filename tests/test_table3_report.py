@@ -92,6 +92,9 @@ def test_plateau_check_is_not_fooled_by_the_meta_tests_of_resumed_segments():
     run = _run("MAML-TRPO", [s for s, _ in curve], [r for _, r in curve])
     record = report.family_results({"MAML-TRPO": [run]})["methods"]["MAML-TRPO"]
     assert not record["plateaued"]  # counted in points, its last 2 against the 2 before differ by 0.2 (< 5% of 90)
+    check = record["plateau_check"]  # on the line: -23.5 over 1e8.2-1e9.1, -14.5 over 1e9.1-1e10
+    assert check["last_tenth"] - check["tenth_before"] == pytest.approx(9.0, abs=0.3)
+    assert check["tolerance"] == pytest.approx(0.05 * 89.95)
     assert record["asymptotic_return"] == pytest.approx(-10.05)
     flat_end = [*returns[:6], -40, -40, -40, -40]  # rises to -40 by 1e7, then flat
     record = report.family_results({"ProMP": [_run("ProMP", steps, flat_end)]})["methods"]["ProMP"]
@@ -120,10 +123,9 @@ def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_
     _write_runs(runs_dir, baseline, ours)
     monkeypatch.setattr(sys, "argv", ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out)])
     report.main()
-    assert (
-        "| X-v0 | ProMP | 1 | 1,000,000 | -40.0 | 10,000 | yes | 400 | 25.0 | 800, 12.5 |"
-        in (out / "table3.md").read_text()
-    )
+    table = (out / "table3.md").read_text()
+    assert "| X-v0 | ProMP | 1 | 1,000,000 | -40.0 | 10,000 | yes | 400 | 25.0 | 800, 12.5 |" in table
+    assert "| X-v0 | ProMP | -40.0 | -40.0 | 0.0 | 3.0 |" in table  # its plateau check: flat, 5% of a rise of 60
 
 
 def test_report_writes_a_row_and_a_figure_for_a_family_with_vibmetasac_runs_only(tmp_path, monkeypatch):
