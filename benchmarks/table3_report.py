@@ -26,6 +26,8 @@ Definitions (written into table3.md):
   VIBMetaSAC learned; undefined when VIBMetaSAC never reaches it, and when the baseline's asymptote is not above its
   own first meta-test (it has not learned yet: on a flat curve the steps to the asymptote are where noise first
   touches it, so a ratio would measure noise).
+- VIBMetaSAC's curve gets the same plateau check (5% of its rise from its first meta-test), so that where it never
+  reaches a baseline's asymptote the report says whether it has plateaued below it or is still rising.
 - Beside it, the same ratio read from VIBMetaSAC's Algorithm 2 curve (``algorithm2_return``: the paper's
   meta-test, z re-inferred after every episode, episode 3), dashed in the figures.
 """
@@ -155,13 +157,16 @@ def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
                 for s, m, d in zip(steps, mean, std, strict=True)
             ],
         }
+        check = asymptote(steps, mean)
         if method != OURS:
-            record.update(asymptote(steps, mean))
-        elif all(ALGORITHM2 in p for r in runs for p in r["curve"]):
-            a2_steps, a2_mean, _ = mean_curve(runs, ALGORITHM2)
-            record["algorithm2_curve"] = [
-                {"env_steps": int(s), "return": float(m)} for s, m in zip(a2_steps, a2_mean, strict=True)
-            ]
+            record.update(check)
+        else:  # VIBMetaSAC's own asymptote is no Table 3 figure, its plateau check is
+            record.update(plateaued=check["plateaued"], plateau_check=check["plateau_check"])
+            if all(ALGORITHM2 in p for r in runs for p in r["curve"]):
+                a2_steps, a2_mean, _ = mean_curve(runs, ALGORITHM2)
+                record["algorithm2_curve"] = [
+                    {"env_steps": int(s), "return": float(m)} for s, m in zip(a2_steps, a2_mean, strict=True)
+                ]
         out["methods"][method] = record
     ours = out["methods"].get(OURS)
     if ours is None:
@@ -180,7 +185,8 @@ def curve_arrays(curve: list[dict[str, Any]], key: str = "return") -> tuple[np.n
 
 
 def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
-    """A baseline's steps to its asymptote over the steps at which VIBMetaSAC's mean curve first reaches it."""
+    """A baseline's steps to its asymptote over the steps at which VIBMetaSAC's mean curve first reaches it (and
+    whether that curve has plateaued, which says, where it never reaches it, whether it may yet)."""
     ours_steps, at_first = first_reach(steps, mean, base["asymptotic_return"])
     defined = ours_steps is not None and base["learned"]
     ratio = base["steps_to_asymptote"] / ours_steps if defined else None
@@ -191,6 +197,7 @@ def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray)
         "vib_steps": ours_steps,
         "at_first_meta_test": at_first,
         "baseline_learned": base["learned"],
+        "vib_plateaued": asymptote(steps, mean)["plateaued"],
     }
 
 
@@ -254,7 +261,9 @@ def _ratio_cell(r: dict[str, Any] | None) -> str:
     if not r["baseline_learned"]:
         return "none: the baseline is not above its first meta-test yet"
     if r["ratio"] is None:
-        return "VIBMetaSAC does not reach it"
+        if r["vib_plateaued"]:
+            return "VIBMetaSAC does not reach it: its curve has plateaued below it"
+        return "VIBMetaSAC does not reach it yet: its curve is still rising"
     first = " (at VIBMetaSAC's first meta-test)" if r["at_first_meta_test"] else ""
     return _ratio_value(r) + first
 
@@ -310,7 +319,7 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
             lines.append(
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps']:,} | "
                 f"{_fmt(rec.get('asymptotic_return'))} | {_fmt(rec.get('steps_to_asymptote'), 0)} | "
-                f"{'' if method == OURS else ('yes' if rec['plateaued'] else 'no')} | {vib_steps} | "
+                f"{'yes' if rec['plateaued'] else 'no'} | {vib_steps} | "
                 f"{ratio} | {algorithm2} | {paper} |"
             )
     lines += [
@@ -340,9 +349,9 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
 
 
 def plateau_table(families: dict[str, Any]) -> list[str]:
-    """table3.md's lines giving each baseline's plateau check: its two log-step tenths' means, gain and tolerance."""
+    """table3.md's lines giving each method's plateau check: its two log-step tenths' means, gain and tolerance."""
     lines = [
-        "The plateau check of each baseline (means of its mean curve over the last two tenths of its log-step span):",
+        "The plateau check of each method (means of its mean curve over the last two tenths of its log-step span):",
         "",
         "| family | method | mean over the tenth before | mean over the last tenth | gain | tolerance (5% of rise) |",
         "|---|---|---|---|---|---|",
@@ -370,7 +379,8 @@ def readme_table(families: dict[str, Any]) -> str:
         family = families[env_id]
         for method, rec in family["methods"].items():
             if method == OURS:
-                reading = f"{rec['curve'][-1]['return']:.1f} at its last meta-test (PEARL protocol)"
+                plateau = "plateaued" if rec["plateaued"] else "still rising"
+                reading = f"{rec['curve'][-1]['return']:.1f} at its last meta-test (PEARL protocol; {plateau})"
                 ratio = ""
             else:
                 plateau = "plateaued" if rec["plateaued"] else "not plateaued"

@@ -22,9 +22,10 @@ def _run(method: str, steps: list[int], returns: list[float], seed: int = 0) -> 
 
 
 def _plateau_and_ours() -> tuple[dict, dict]:
-    """A ProMP run with its asymptote -40 first reached at 1e4 env steps, and a VIBMetaSAC run reaching -40 at 400."""
+    """A ProMP run with its asymptote -40 first reached at 1e4 env steps, and a VIBMetaSAC run reaching -40 at 400
+    (and flat after it)."""
     baseline = _run("ProMP", [10**k for k in range(1, 7)], [-100, -60, -41, -40, -40, -40])
-    return baseline, _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+    return baseline, _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -38])
 
 
 def _write_runs(runs_dir: Path, *runs: dict) -> None:
@@ -39,7 +40,7 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     report = _report()
     steps = [10**k for k in range(1, 11)]
     baseline = _run("ProMP", steps, [-100, -80, -60, -50, -45, -41, -40, -40, -40, -40])  # plateau at -40 from 1e7
-    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -30])
+    ours = _plateau_and_ours()[1]
     family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [ours]})
     assert family["methods"]["ProMP"]["asymptotic_return"] == -40
     assert family["methods"]["ProMP"]["plateaued"]
@@ -49,6 +50,7 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
         "vib_steps": 400,
         "at_first_meta_test": False,
         "baseline_learned": True,
+        "vib_plateaued": True,
     }
 
     rising = _run("MAML-TRPO", steps, [-100, -90, -80, -70, -60, -50, -40, -30, -20, -10])  # no plateau
@@ -101,6 +103,32 @@ def test_plateau_check_is_not_fooled_by_the_meta_tests_of_resumed_segments():
     assert record["plateaued"] and record["asymptotic_return"] == -40
 
 
+def test_a_missing_ratio_says_whether_vibmetasacs_curve_has_plateaued_below_the_baseline():
+    """Where VIBMetaSAC never reaches a baseline's asymptote, the same plateau check on its own curve says whether
+    it has levelled off below it (no ratio to expect) or is still rising (a run longer may give one)."""
+    report = _report()
+    rising = _run("MAML-TRPO", [10**k for k in range(1, 11)], [-100 + 10 * k for k in range(10)])  # asymptote -15
+    flat = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -38])
+    climbing = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -20])
+    cases = (
+        (flat, True, "VIBMetaSAC does not reach it: its curve has plateaued below it", "plateaued"),
+        (climbing, False, "VIBMetaSAC does not reach it yet: its curve is still rising", "still rising"),
+    )
+    for ours, plateaued, cell, reading in cases:
+        family = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [ours]})
+        assert family["methods"]["VIBMetaSAC"]["plateaued"] is plateaued
+        ratio = family["ratios"]["MAML-TRPO"]
+        assert ratio["ratio"] is None and ratio["vib_plateaued"] is plateaued
+        assert report._ratio_cell(ratio) == cell
+        last = ours["curve"][-1]["return"]
+        assert f"| {last:.1f} at its last meta-test (PEARL protocol; {reading}) |" in report.readme_table(
+            {"X-v0": family}
+        )
+        assert f"No ratio: X MAML-TRPO ({cell})." in report.ratio_kinds({"X-v0": family})
+    check = report.family_results({"VIBMetaSAC": [climbing]})["methods"]["VIBMetaSAC"]["plateau_check"]
+    assert check["last_tenth"] - check["tenth_before"] > check["tolerance"] == pytest.approx(0.05 * 60.5)
+
+
 def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_path, monkeypatch):
     """PEARL's protocol (``return``) gives the headline ratio; the Algorithm 2 curve its own, beside it."""
     report = _report()
@@ -115,6 +143,7 @@ def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_
         "vib_steps": 800,
         "at_first_meta_test": False,
         "baseline_learned": True,
+        "vib_plateaued": False,  # the Algorithm 2 curve, which rises to the end
     }
     without = _run("VIBMetaSAC", [100, 200], [-90, -30])  # an older run, PEARL's protocol only
     assert report.family_results({"ProMP": [baseline], "VIBMetaSAC": [without]})["ratios_algorithm2"] == {}
@@ -203,7 +232,7 @@ def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, mo
     assert text.endswith(f"{report.README_END}\nafter\n")
     assert "stale" not in text
     assert "| X-v0 | ProMP | 1 | 1.00M | -40.0 asymptote (plateaued) | 25.0 |  |" in text  # 1e4 / 400, as table3.md
-    assert "| X-v0 | VIBMetaSAC | 1 | 0.00M | -30.0 at its last meta-test (PEARL protocol) |  |  |" in text
+    assert "| X-v0 | VIBMetaSAC | 1 | 0.00M | -38.0 at its last meta-test (PEARL protocol; plateaued) |  |  |" in text
     assert f"\n\nExact ratios (the baseline plateaued): X ProMP (25.0).\n\n{report.README_END}" in text
     report.main()
     assert readme.read_text() == text  # rewriting it changes nothing
