@@ -172,10 +172,13 @@ def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     if ours is None:
         return out
     readings = {"ratios": ours["curve"], "ratios_algorithm2": ours.get("algorithm2_curve")}
-    for method in (m for m in BASELINES if m in out["methods"]):
-        for key, curve in readings.items():
-            if curve is not None:
-                out[key][method] = section_4_2_ratio(out["methods"][method], *curve_arrays(curve))
+    for key, curve in readings.items():
+        if curve is None:
+            continue
+        steps, mean = curve_arrays(curve)
+        plateaued = asymptote(steps, mean)["plateaued"]  # once per reading, for every baseline's ratio
+        for method in (m for m in BASELINES if m in out["methods"]):
+            out[key][method] = {**section_4_2_ratio(out["methods"][method], steps, mean), "vib_plateaued": plateaued}
     return out
 
 
@@ -185,8 +188,7 @@ def curve_arrays(curve: list[dict[str, Any]], key: str = "return") -> tuple[np.n
 
 
 def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
-    """A baseline's steps to its asymptote over the steps at which VIBMetaSAC's mean curve first reaches it (and
-    whether that curve has plateaued, which says, where it never reaches it, whether it may yet)."""
+    """A baseline's steps to its asymptote over the steps at which VIBMetaSAC's mean curve first reaches it."""
     ours_steps, at_first = first_reach(steps, mean, base["asymptotic_return"])
     defined = ours_steps is not None and base["learned"]
     ratio = base["steps_to_asymptote"] / ours_steps if defined else None
@@ -197,7 +199,6 @@ def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray)
         "vib_steps": ours_steps,
         "at_first_meta_test": at_first,
         "baseline_learned": base["learned"],
-        "vib_plateaued": asymptote(steps, mean)["plateaued"],
     }
 
 
