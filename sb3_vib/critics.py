@@ -8,6 +8,8 @@ from itertools import pairwise
 import torch as th
 from torch import nn
 
+from sb3_vib import linear as linear_layers
+
 BATCHED_MAX_ELEMENTS = 2**17
 """Up to this many activations per critic and layer (rows x the widest layer), the critics run as one batched GEMM
 per layer (fewer ops: at these sizes the per-op overhead counts); above it one after another, one GEMM each, which
@@ -91,7 +93,7 @@ class QEnsemble(nn.Module):
     def _member(self, x: th.Tensor, i: int, weights: list[th.Tensor], biases: list[th.Tensor]) -> th.Tensor:
         h = x
         for layer, (weight, bias) in enumerate(zip(weights, biases, strict=True)):
-            h = th.addmm(bias[i, 0], h, weight[i])
+            h = linear_layers.linear(h, weight[i].t(), bias[i, 0])  # addmm(bias, h, weight[i]); oneDNN if faster
             if layer < len(weights) - 1:
                 h = self.activation(h)
         return h

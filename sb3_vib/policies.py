@@ -22,6 +22,7 @@ from torch.nn import functional as F
 from sb3_vib.acting import FewRowActor
 from sb3_vib.critics import QEnsemble
 from sb3_vib.features import ContextFeatures, ObservationFeatures, ObservationLatentExtractor, ValueNetwork
+from sb3_vib.linear import use_onednn_linears_
 from sb3_vib.weight_init import WEIGHT_INITS, pearl_init_networks_
 
 MIN_VARIANCE = 1e-7
@@ -247,9 +248,10 @@ class VIBMetaSACPolicy(BasePolicy):
         if self.log_std_init is not None:
             nn.init.zeros_(self.actor.log_std.weight)  # type: ignore[union-attr]
             nn.init.constant_(self.actor.log_std.bias, float(self.log_std_init))  # type: ignore[union-attr, arg-type]
+        self._rectify_in_place()
+        use_onednn_linears_(self, skip=self._features_extractor_modules())
         self.value_target = copy.deepcopy(self.value_net)
         self.value_target.requires_grad_(False)
-        self._rectify_in_place()
 
         lr = lr_schedule(1)
         shared = {id(p) for p in actor_extractor.parameters()} if self.share_features_extractor else set()
@@ -270,12 +272,14 @@ class VIBMetaSACPolicy(BasePolicy):
         """Each ReLU of the MLPs follows a Linear, whose output autograd does not keep: rectify it in place (one
         activation-sized allocation and pass less per layer, ~2% of a step on CPU; same numbers). A features
         extractor's own layers are left as they are."""
-        inside_extractor = {
-            id(m) for module in self.modules() if isinstance(module, ObservationFeatures) for m in module.modules()
-        }
+        inside_extractor = self._features_extractor_modules()
         for module in self.modules():
             if type(module) is nn.ReLU and id(module) not in inside_extractor:
                 module.inplace = True
+
+    def _features_extractor_modules(self) -> set[int]:
+        """The ids of the features extractors' modules, which the MLP-wide tweaks above leave as they are."""
+        return {id(m) for module in self.modules() if isinstance(module, ObservationFeatures) for m in module.modules()}
 
     def _make_optimizer(self, params: Any, lr: float) -> th.optim.Optimizer:
         kwargs = dict(self.optimizer_kwargs)

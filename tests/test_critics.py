@@ -1,6 +1,6 @@
 """The Q ensemble (sb3_vib/critics.py) and the gradient step that uses it compute the plain formulation: one step's
 resulting parameters equal those of a step written with one ``nn.Linear`` MLP per critic and one backward pass
-per loss, for any number of critics and on both execution paths (batched and one member after another)."""
+per loss, for any number of critics and on every execution path (batched, one member after another, oneDNN GEMMs)."""
 
 import copy
 
@@ -11,6 +11,7 @@ from stable_baselines3.common.distributions import SquashedDiagGaussianDistribut
 from torch import nn
 
 import sb3_vib.critics as critics
+import sb3_vib.linear as linear_layers
 from sb3_vib import VIBMetaSAC
 from sb3_vib.critics import QEnsemble
 from sb3_vib.policies import kl_to_standard_normal
@@ -99,16 +100,25 @@ def _assert_close(actual: th.Tensor, expected: th.Tensor, before: th.Tensor) -> 
     assert th.allclose(actual, expected, atol=1e-6, rtol=1e-5), (actual - expected).abs().max()
 
 
-@pytest.mark.parametrize("path", ["batched", "sequential"])
+@pytest.mark.parametrize("path", ["batched", "sequential", "onednn"])
 @pytest.mark.parametrize("n_critics", [1, 2, 3])
 def test_one_gradient_step_equals_the_plain_formulation(monkeypatch, n_critics, path):
+    """``onednn``: every product of the step (not of the plain one) through sb3_vib/linear.py's oneDNN path."""
+    if path == "onednn" and not linear_layers.USE_ONEDNN:
+        pytest.skip("no usable oneDNN linear op, or SB3_VIB_ONEDNN=0")
     monkeypatch.setattr(critics, "BATCHED_MAX_ELEMENTS", 10**9 if path == "batched" else 0)
     model = _model(n_critics)
     before = copy.deepcopy(model.policy)
     context, batch = _meta_batch(model)
     expected, q_nets = _plain_step(model, context, batch, seed=5)
+    calls = []
+    if path == "onednn":
+        monkeypatch.setattr(linear_layers, "ONEDNN_MIN_MACS", 0)
+        onednn = linear_layers._onednn
+        monkeypatch.setattr(linear_layers, "_onednn", lambda *args: calls.append(1) or onednn(*args))
     th.manual_seed(5)
     model._gradient_step(context, batch)
+    assert (len(calls) > 0) == (path == "onednn")
     for name in ("encoder", "actor", "value_net", "value_target"):
         params = zip(
             getattr(model.policy, name).parameters(),
