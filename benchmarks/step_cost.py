@@ -77,7 +77,13 @@ def flop_rows(flops: list[tuple[str, int, float, float]]) -> list[str]:
 
 # -- profile ----------------------------------------------------------------------------------------------------
 CATEGORIES = {
-    "matmul (mm, addmm)": ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"),
+    "matmul (mm, addmm, oneDNN linear)": (
+        "aten::mm",
+        "aten::addmm",
+        "aten::bmm",
+        "aten::baddbmm",
+        "mkldnn::_linear_pointwise",
+    ),
     "ReLU and its backward": ("aten::clamp_min_", "aten::clamp_min", "aten::threshold_backward"),
     "copies (mostly addmm's bias broadcast)": ("aten::copy_",),
     "optimizer (fused Adam)": ("aten::_fused_adam_",),

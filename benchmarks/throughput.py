@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import os
 import platform
 import statistics
@@ -34,12 +33,14 @@ from typing import Any
 import numpy as np
 import stable_baselines3
 import torch as th
+from buffer_memory import memory_rows
 from collection_speed import HEADER, collection_rows, measure_collection
+from gemm_backends import BACKEND_HEADER, backend_rows, mkl_gemms
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import Logger
 from step_cost import ensemble_path_rows, flop_rows, profile_rows, sac_flops, total, vib_flops
 
-import sb3_vib.buffers as buffers
+import sb3_vib.linear as linear_layers
 from sb3_vib import VIBMetaSAC
 from sb3_vib.envs.presets import pointgoal_cpu_kwargs
 
@@ -111,15 +112,26 @@ class Case:
         return 1.0 / t
 
 
-def matmul_case(seconds: float, m: int = 2048, k: int = 2048, n: int = 2048) -> Case:
+def matmul_case(seconds: float, m: int = 2048, k: int = 2048, n: int = 2048, onednn: bool = False) -> Case:
+    """MKL's ``torch.mm`` (SAC's backend), or oneDNN's product as sb3_vib/linear.py runs it."""
     a, b, out = th.randn(m, k), th.randn(k, n), th.empty(m, n)
 
     def run(repeats: int) -> None:
         for _ in range(repeats):
-            th.mm(a, b, out=out)
+            linear_layers._onednn(a, b.t(), None) if onednn else th.mm(a, b, out=out)
 
-    name = f"torch.mm {m}^2 float32" if m == k == n else f"torch.mm {m} x {k} @ {k} x {n} (a 3x300 layer)"
-    return Case(name, run, 2.0 * m * k * n, seconds)
+    shape = f"{m}^2 float32" if m == k == n else f"{m} x {k} @ {k} x {n} (a 3x300 layer)"
+    return Case(f"{'oneDNN' if onednn else 'torch.mm (MKL)'} {shape}", run, 2.0 * m * k * n, seconds)
+
+
+def mkl_train_case(name: str, model: Any, batch: int, per_step: int, seconds: float) -> Case:
+    """As :func:`train_case`, every product of the step on MKL (``SB3_VIB_ONEDNN=0``)."""
+
+    def run(k: int) -> None:
+        with mkl_gemms():
+            model.train(k, batch)
+
+    return Case(name, run, per_step, seconds)
 
 
 def train_case(name: str, model: Any, batch: int, per_step: int, seconds: float) -> Case:
@@ -154,45 +166,6 @@ def thread_rows(model: VIBMetaSAC, threads: int, seconds: float, n_rounds: int =
             f"{step.per_unit * step.rate():,.0f} | {step.per_unit * step.rate('cpu'):,.0f} |"
         )
     return rows
-
-
-# -- memory -----------------------------------------------------------------------------------------------------
-def _status_kib(field: str) -> int:
-    with open("/proc/self/status") as f:
-        return next(int(line.split()[1]) for line in f if line.startswith(field))
-
-
-def memory_child(storage: str, per_task: int) -> None:
-    """In a fresh process: fill a HalfCheetahVel-sized buffer (100 tasks x ``per_task`` transitions, in episode
-    chunks of 200, all into the context storage too) and print RSS / peak growth and nbytes as JSON."""
-    if storage == "np.zeros":  # the allocation before the fix, for comparison
-        buffers.lazy_zeros = lambda shape, dtype: np.zeros(shape, dtype)
-    buffer = buffers.MultiTaskReplayBuffer(100, 100_000, 17, 6, 2000)
-    rng = np.random.default_rng(0)
-    chunk = [rng.normal(size=(200, d)).astype(np.float32) for d in (17, 6, 1, 17, 1)]
-    rss, peak = _status_kib("VmRSS"), _status_kib("VmHWM")
-    for task in range(buffer.n_tasks):
-        for _ in range(per_task // 200):
-            buffer.add(np.full(200, task), chunk[0], chunk[1], chunk[2][:, 0], chunk[3], chunk[4][:, 0])
-    grow, peak_grow = (_status_kib("VmRSS") - rss) * 1024, (_status_kib("VmHWM") - max(peak, rss)) * 1024
-    print(json.dumps({"nbytes": buffer.nbytes(), "rss": grow, "peak": max(peak_grow, grow)}))
-
-
-def memory_rows() -> tuple[list[str], float]:
-    """Table rows and the worst peak / nbytes of this buffer."""
-    rows, worst = [], 0.0
-    for storage in ("lazy_zeros", "np.zeros"):
-        for per_task in (2000, 10_000):
-            cmd = [sys.executable, __file__, "--memory-child", storage, str(per_task)]
-            m = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout)
-            note = "this buffer" if storage == "lazy_zeros" else "before: np.zeros (numpy asks for huge pages)"
-            if storage == "lazy_zeros":
-                worst = max(worst, m["peak"] / m["nbytes"])
-            rows.append(
-                f"| 100 x {per_task:,} | {note} | {m['nbytes'] / 2**20:,.1f} | {m['rss'] / 2**20:,.1f} | "
-                f"{m['peak'] / 2**20:,.1f} | {m['peak'] / m['nbytes']:.2f}x |"
-            )
-    return rows, worst
 
 
 # -- report -----------------------------------------------------------------------------------------------------
@@ -245,11 +218,7 @@ def main() -> None:
     parser.add_argument("--collection-iterations", type=int, default=2, help="VIBMetaSAC iterations per measurement")
     parser.add_argument("--collection-rounds", type=int, default=2, help="interleaved rounds of the collection cases")
     parser.add_argument("--output", type=Path, default=OUTPUT)
-    parser.add_argument("--memory-child", nargs=2, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.memory_child:
-        memory_child(args.memory_child[0], int(args.memory_child[1]))
-        return
     th.set_num_threads(args.threads)
     started = time.perf_counter()
 
@@ -259,9 +228,9 @@ def main() -> None:
     vib_demo = vib_model(4, 64, policy_kwargs=demo["policy_kwargs"], context_batch_size=demo["context_batch_size"])
     sac_demo = sac_model(256, net_arch=demo["policy_kwargs"]["net_arch"])
     s = args.seconds
+    onednn = linear_layers.USE_ONEDNN  # else the oneDNN rows would repeat the MKL ones
+    matmuls = [matmul_case(s), *([matmul_case(s, onednn=True)] if onednn else []), matmul_case(s, 4096, 300, 300)]
     cases = [
-        matmul_case(s),
-        matmul_case(s, 4096, 300, 300),
         train_case("VIBMetaSAC 16 x 256", vib_large, 256, 4096, s),
         train_case("SAC 4096", sac_large, 4096, 4096, s),
         train_case("VIBMetaSAC 4 x 64", vib_small, 64, 256, s),
@@ -269,32 +238,38 @@ def main() -> None:
         train_case("VIBMetaSAC 4 x 64, demo nets", vib_demo, 64, 256, s),
         train_case("SAC 256, demo nets", sac_demo, 256, 256, s),
     ]
+    if onednn:
+        vib_mkl = vib_model(16, 256)
+        cases.append(mkl_train_case("VIBMetaSAC 16 x 256, MKL GEMMs (SB3_VIB_ONEDNN=0)", vib_mkl, 256, 4096, s))
     if not args.no_compile:
         vib_compiled = vib_model(16, 256)
         compile_networks(vib_compiled)
         compile_start = time.perf_counter()
         vib_compiled.train(1, 256)
         compile_seconds = time.perf_counter() - compile_start
-        cases.append(train_case("VIBMetaSAC 16 x 256, torch.compile", vib_compiled, 256, 4096, s))
-    rounds(cases, args.rounds)
-    mm, layer, vl, sl, vs, ss, vd, sd = cases[:8]
+        compiled = train_case("VIBMetaSAC 16 x 256, torch.compile", vib_compiled, 256, 4096, s)
+        cases.append(compiled)
+    rounds(matmuls + cases, args.rounds)
+    layer = matmuls[-1]
+    vl, sl, vs, ss, vd, sd = cases[:6]
     kinds = ("best", "median", "cpu")
-    mm_rate = {k: mm.per_unit * mm.rate(k) for k in kinds}
+    # the machine's float32 matmul rate: the faster backend at 2048^2, in each column
+    mm_rate = {k: max(c.per_unit * c.rate(k) for c in matmuls[:-1]) for k in kinds}
     vflops, sflops = vib_flops(vib_large), sac_flops(sac_large)
     per_step = {vl.name: total(vflops), sl.name: total(sflops)}
     per_step[vs.name], per_step[ss.name] = total(vib_flops(vib_small)), total(sac_flops(sac_small))
     per_step[vd.name], per_step[sd.name] = total(vib_flops(vib_demo)), total(sac_flops(sac_demo))
-    if len(cases) > 8:
-        per_step[cases[8].name] = total(vflops)
+    for c in cases[6:]:  # the MKL-GEMM and torch.compile rows: the same step as vl
+        per_step[c.name] = total(vflops)
 
     gflops = lambda c, k: c.per_unit * c.rate(k) / 1e9  # noqa: E731
     train_rows = [
         f"| {c.name} | | {gflops(c, 'best'):,.1f} GFLOP/s | {gflops(c, 'median'):,.1f} GFLOP/s | "
         f"{gflops(c, 'cpu'):,.1f} GFLOP/s | {1e11 * gflops(c, 'best') / mm_rate['best']:.0f}% | "
         f"{1e11 * gflops(c, 'cpu') / mm_rate['cpu']:.0f}% |"
-        for c in (mm, layer)
+        for c in matmuls
     ]
-    for c in cases[2:]:
+    for c in cases:
         pct = {k: 100 * per_step[c.name] * c.rate(k) / mm_rate[k] for k in ("best", "cpu")}
         train_rows.append(
             f"| {c.name} | {c.rate():.2f} | {c.per_unit * c.rate():,.0f} | {c.per_unit * c.rate('median'):,.0f} | "
@@ -305,7 +280,6 @@ def main() -> None:
     ratio_demo = {k: vd.rate(k) / sd.rate(k) for k in kinds}
     pct_large = {k: 100 * per_step[vl.name] * vl.rate(k) / mm_rate[k] for k in kinds}
     pct_sac = 100 * per_step[sl.name] * sl.rate("cpu") / mm_rate["cpu"]
-    pct_layer = 100 * per_step[vl.name] * vl.rate("cpu") / (layer.per_unit * layer.rate("cpu"))
     encoder_flops = sum(f + b for _, _, f, b in vflops[:1])
     print("train() done; threads ...", flush=True)
     threads = thread_rows(vib_large, args.threads, s)
@@ -318,8 +292,12 @@ def main() -> None:
     memory, memory_ratio = memory_rows()
     print("profile ...", flush=True)
     category_rows, top_rows, share = profile_rows(vib_large)
+    print("GEMM backends ...", flush=True)
+    backends = backend_rows()
     layer_pct = 100 * layer.rate("cpu") * layer.per_unit / mm_rate["cpu"]
     passes = share["ReLU and its backward"] + share["copies (mostly addmm's bias broadcast)"]
+    vm = cases[6] if onednn else None  # the same VIBMetaSAC step on MKL
+    ratio_mkl = {k: vl.rate(k) / vm.rate(k) for k in kinds} if vm else None
 
     def fmt(r: dict[str, float], a: Case, b: Case) -> str:
         per_round = [tb / ta for ta, tb in zip(a.wall, b.wall, strict=True)]  # interleaved: round by round
@@ -347,7 +325,17 @@ def main() -> None:
         "|---|---|---|",
         f"| Table 2 sizes: VIBMetaSAC transitions/s >= 1.2x SAC's at 4096 per step | {fmt(ratio_large, vl, sl)} | "
         f"{verdict(ratio_large['best'] >= 1.2)} |",
-        f"| Table 2 sizes: >= 70% of the matmul rate | {pct_fmt} | {verdict(pct_large['best'] >= 70)} |",
+        *(
+            [
+                f"| (for information) the same VIBMetaSAC step with every product on MKL (SB3_VIB_ONEDNN=0) against "
+                f"SAC | {fmt({k: vm.rate(k) / sl.rate(k) for k in kinds}, vm, sl)} | oneDNN's gain on the same step: "
+                f"{ratio_mkl['best']:.2f}x best, {ratio_mkl['cpu']:.2f}x CPU time |"
+            ]
+            if vm
+            else []
+        ),
+        f"| Table 2 sizes: >= 70% of the matmul rate (the faster backend's 2048^2 rate) | {pct_fmt} | "
+        f"{verdict(pct_large['best'] >= 70)} |",
         f"| 4 x 64, the demo's nets: VIBMetaSAC steps/s >= 1.0x SAC's at batch 256 | {fmt(ratio_demo, vd, sd)} | "
         f"{verdict(ratio_demo['best'] >= 1.0)} |",
         f"| (for information) 4 x 64 with the Table 2 nets, SAC 256 with 3x300 | {fmt(ratio_small, vs, ss)} | "
@@ -362,26 +350,28 @@ def main() -> None:
         "",
         "## What bounds the numbers",
         "",
-        f"- The step is matmul-bound: {share['matmul (mm, addmm)']:.0f}% of its self CPU time is mm / addmm (profile "
-        "below); the "
-        "rest is the ReLU passes, addmm's bias copies and small ops; the fused Adam steps are about 1%. No host "
+        f"- The step is matmul-bound: {share['matmul (mm, addmm, oneDNN linear)']:.0f}% of its self CPU time is "
+        "mm / addmm / oneDNN linear (profile below); the rest is the ReLU passes, addmm's bias copies and small "
+        "ops; the fused Adam steps are about 1%. No host "
         "sync happens inside a step (tests/test_throughput_paths.py), and train() syncs once for its logs.",
-        f"- The floor: for the shape of a 3x300 layer (4096 rows) MKL reaches {layer_pct:.0f}% of its 2048^2 rate "
-        f"(CPU time) and a VIBMetaSAC step {pct_large['cpu']:.0f}% ({pct_layer:.0f}% of the layer-shaped rate). Of "
-        f"the {round(100 - pct_large['cpu'])} points missing, {round(100 - layer_pct)} are the GEMM shape itself "
-        f"(K = 300) and {round(100 - pct_large['cpu']) - round(100 - layer_pct)} the rest: the memory-bound passes "
-        f"(ReLU, its backward and addmm's bias copies, {passes:.0f}% of the profiled step), the thin layers "
-        "(K = 22 to 28 in, 1 out: the last layer's input gradient is an outer product) and the encoder's 200-wide "
-        "matrices.",
-        f"- Against SAC both run the same kernels at the same shapes. VIBMetaSAC's SAC-shaped work is "
+        f"- The backends: VIBMetaSAC runs every product of at least {linear_layers.ONEDNN_MIN_MACS:,} "
+        "multiply-adds (its 300-wide hidden layers at 16 x 256 rows) and its input gradient on oneDNN "
+        "(sb3_vib/linear.py), the rest and the weight gradients on MKL; SB3's SAC runs all of them on MKL "
+        f"(nn.Linear). {'On this CPU' if onednn else 'Where oneDNN is on'} MKL's kernels at width 300 run well "
+        "below their 2048^2 rate (table below: the 300-wide rows against the 256-wide), and oneDNN's do not; "
+        + (
+            f"the same step on MKL is {100 * (1 - 1 / ratio_mkl['cpu']):.0f}% slower (CPU time), the 'MKL GEMMs' row. "
+            if ratio_mkl
+            else "the oneDNN path is off in this run, so every product ran on MKL. "
+        )
+        + f"For the MKL shape of a 3x300 layer (4096 rows) torch.mm reaches {layer_pct:.0f}% of the matmul rate.",
+        f"- Against SAC the FLOPs are about equal: VIBMetaSAC's SAC-shaped work is "
         f"{(total(vflops) - encoder_flops) / 1e9:.2f} GFLOP against SAC's {total(sflops) / 1e9:.2f} (SAC's actor "
         "loss also computes critic weight gradients, and it runs pi(s') and a target critic where VIBMetaSAC runs V "
         f"and V_target), and VIBMetaSAC adds the encoder: {100 * encoder_flops / total(vflops):.0f}% of the FLOPs, "
-        "on 1600 x 200 matrices that MKL runs less efficiently. With about equal FLOPs, 1.2x SAC's transitions/s "
-        f"needs a step 1.2x as efficient as SAC's ({1.2 * pct_sac:.0f}% of the matmul rate against SAC's "
-        f"{pct_sac:.0f}%, CPU time), while the GEMMs at this shape reach {layer_pct:.0f}% and the memory-bound "
-        f"passes take {passes:.0f}% of the step: this run's ratio is {ratio_large['best']:.2f} best, "
-        f"{ratio_large['cpu']:.2f} CPU time.",
+        "on 1600 x 200 matrices. So the ratio to SAC is the backend's and the step's efficiency: VIBMetaSAC "
+        f"{pct_large['cpu']:.0f}% of the matmul rate against SAC's {pct_sac:.0f}% (CPU time), with the "
+        f"memory-bound passes (ReLU, its backward and addmm's bias copies) at {passes:.0f}% of the profiled step.",
         "- The critics run as one ensemble (sb3_vib/critics.py): one batched GEMM per layer for all critics up to "
         "2^17 activations per layer (rows x width), one GEMM per critic above, where MKL's batched GEMM is slower "
         "on this CPU (table below); J_pi's "
@@ -394,14 +384,23 @@ def main() -> None:
         "|---|---|---|---|---|",
         *ensemble_path_rows(),
         "",
+        "## GEMM backends (float32, 1 thread, CPU time, best of 5 interleaved rounds)",
+        "",
+        "benchmarks/gemm_backends.py: the forward product x W^T and the input gradient dY W of one layer on MKL "
+        "(torch.mm, what nn.Linear runs) and on oneDNN (sb3_vib/linear.py); 'sb3_vib takes' is the path of "
+        "sb3_vib.linear.linear at that size (ONEDNN_MIN_MACS).",
+        "",
+        BACKEND_HEADER,
+        *backends,
+        "",
         "## train()",
         "",
         f"{args.rounds} interleaved rounds, each case about {args.seconds} s per round. Transitions per gradient step: "
         "meta_batch x batch_size for VIBMetaSAC, batch_size for SAC. SAC: SB3 defaults (ent_coef='auto', Adam "
         "without fused) but net_arch=[300, 300, 300]; VIBMetaSAC: its defaults (fused Adam, NaN guard with a check "
         "every 50 steps; each train(n) call also takes a restore point, which these short calls amortise less than "
-        "learn()'s 2000-step calls). '% of matmul' is step FLOPs x steps/s over the 2048^2 torch.mm rate of the "
-        "same column.",
+        "learn()'s 2000-step calls). '% of matmul' is step FLOPs x steps/s over the faster backend's 2048^2 rate "
+        "in the same column.",
         "",
         "| case | steps/s (best) | transitions/s (best) | transitions/s (median) | transitions/s (CPU time) | "
         "% of matmul (best) | % of matmul (CPU time) |",
@@ -412,8 +411,8 @@ def main() -> None:
     if not args.no_compile:
         lines += [
             f"torch.compile row: every MLP's forward through `torch.compile` (inductor; first train() call "
-            f"{compile_seconds:.0f} s): {100 * (cases[8].rate() / vl.rate() - 1):+.0f}% best, "
-            f"{100 * (cases[8].rate('cpu') / vl.rate('cpu') - 1):+.0f}% CPU time against eager. The matmuls stay "
+            f"{compile_seconds:.0f} s): {100 * (compiled.rate() / vl.rate() - 1):+.0f}% best, "
+            f"{100 * (compiled.rate('cpu') / vl.rate('cpu') - 1):+.0f}% CPU time against eager. The matmuls stay "
             "ATen/MKL calls; only the pointwise passes and the bias-gradient sums fuse, and inductor's generated C++ "
             "kernels for them took longer than the ATen ops they replace (profiled). Hence no compile flag. "
             "(`nn.Module.compile()` compiled nothing with this torch: no dynamo frame was captured.)",
