@@ -355,12 +355,13 @@ def main() -> None:
         "ops; the fused Adam steps are about 1%. No host "
         "sync happens inside a step (tests/test_throughput_paths.py), and train() syncs once for its logs.",
         f"- The backends: VIBMetaSAC runs every product of at least {linear_layers.ONEDNN_MIN_MACS:,} "
-        "multiply-adds (its 300-wide hidden layers at 16 x 256 rows) and its input gradient on oneDNN "
+        "multiply-adds (at 16 x 256 rows the 300-wide hidden layers, the critics' first layer and the encoder's "
+        "hidden layers) and its input gradient on oneDNN "
         "(sb3_vib/linear.py), the rest and the weight gradients on MKL; SB3's SAC runs all of them on MKL "
         f"(nn.Linear). {'On this CPU' if onednn else 'Where oneDNN is on'} MKL's kernels at width 300 run well "
         "below their 2048^2 rate (table below: the 300-wide rows against the 256-wide), and oneDNN's do not; "
         + (
-            f"the same step on MKL is {100 * (1 - 1 / ratio_mkl['cpu']):.0f}% slower (CPU time), the 'MKL GEMMs' row. "
+            f"the same step on MKL takes {ratio_mkl['cpu']:.2f}x as long (CPU time), the 'MKL GEMMs' row. "
             if ratio_mkl
             else "the oneDNN path is off in this run, so every product ran on MKL. "
         )
