@@ -209,6 +209,24 @@ def machine_lines(threads: int) -> list[str]:
     ]
 
 
+def backend_bullet(ratio_mkl: dict[str, float] | None, layer_pct: float) -> str:
+    """The report's line on the GEMM backends; ``ratio_mkl``: VIBMetaSAC's rates over its MKL-only rates (None when
+    the oneDNN path is off)."""
+    mkl_layer = f"For the MKL shape of a 3x300 layer (4096 rows) torch.mm reaches {layer_pct:.0f}% of the matmul rate."
+    if ratio_mkl is None:
+        return (
+            "- The backends: the oneDNN path is off in this run (SB3_VIB_ONEDNN=0, or no usable op in this torch "
+            f"build), so VIBMetaSAC runs every product on MKL, as SB3's SAC does (nn.Linear). {mkl_layer}"
+        )
+    return (
+        f"- The backends: VIBMetaSAC runs every product of at least {linear_layers.ONEDNN_MIN_MACS:,} multiply-adds "
+        "(at 16 x 256 rows the 300-wide hidden layers, the critics' first layer and the encoder's hidden layers) and "
+        "its input gradient on oneDNN (sb3_vib/linear.py), the rest and the weight gradients on MKL; SB3's SAC runs "
+        "all of them on MKL (nn.Linear). The table below has both backends per layer shape; the same step on MKL "
+        f"takes {ratio_mkl['cpu']:.2f}x as long (CPU time), the 'MKL GEMMs' row. {mkl_layer}"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads for every measurement")
@@ -354,18 +372,7 @@ def main() -> None:
         "mm / addmm / oneDNN linear (profile below); the rest is the ReLU passes, addmm's bias copies and small "
         "ops; the fused Adam steps are about 1%. No host "
         "sync happens inside a step (tests/test_throughput_paths.py), and train() syncs once for its logs.",
-        f"- The backends: VIBMetaSAC runs every product of at least {linear_layers.ONEDNN_MIN_MACS:,} "
-        "multiply-adds (at 16 x 256 rows the 300-wide hidden layers, the critics' first layer and the encoder's "
-        "hidden layers) and its input gradient on oneDNN "
-        "(sb3_vib/linear.py), the rest and the weight gradients on MKL; SB3's SAC runs all of them on MKL "
-        f"(nn.Linear). {'On this CPU' if onednn else 'Where oneDNN is on'} MKL's kernels at width 300 run well "
-        "below their 2048^2 rate (table below: the 300-wide rows against the 256-wide), and oneDNN's do not; "
-        + (
-            f"the same step on MKL takes {ratio_mkl['cpu']:.2f}x as long (CPU time), the 'MKL GEMMs' row. "
-            if ratio_mkl
-            else "the oneDNN path is off in this run, so every product ran on MKL. "
-        )
-        + f"For the MKL shape of a 3x300 layer (4096 rows) torch.mm reaches {layer_pct:.0f}% of the matmul rate.",
+        backend_bullet(ratio_mkl, layer_pct),
         f"- Against SAC the FLOPs are about equal: VIBMetaSAC's SAC-shaped work is "
         f"{(total(vflops) - encoder_flops) / 1e9:.2f} GFLOP against SAC's {total(sflops) / 1e9:.2f} (SAC's actor "
         "loss also computes critic weight gradients, and it runs pi(s') and a target critic where VIBMetaSAC runs V "
