@@ -38,7 +38,7 @@ def _onednn_usable() -> bool:
         generator = th.Generator().manual_seed(0)
         x, w = th.randn(8, 5, generator=generator), th.randn(3, 5, generator=generator)
         return bool(th.allclose(op(x, w, None, "none", [], ""), F.linear(x, w), atol=1e-5))
-    except RuntimeError:  # a build whose op has another signature
+    except (RuntimeError, NotImplementedError, TypeError):  # a build whose op is missing a kernel or differs
         return False
 
 

@@ -49,6 +49,12 @@ def test_onednn_is_taken_for_large_float32_products_only():
     assert path(4096, th.float64) != "_OneDNNLinearBackward"
 
 
+def test_the_switch_keeps_every_product_on_mkl(monkeypatch):
+    monkeypatch.setattr(linear, "USE_ONEDNN", False)  # as SB3_VIB_ONEDNN=0 sets it at import
+    x = th.randn(4096, 300, requires_grad=True)
+    assert type(linear.linear(x, th.randn(300, 300)).grad_fn).__name__ != "_OneDNNLinearBackward"
+
+
 def test_policy_mlps_use_it_with_nn_linears_parameters():
     layer = nn.Linear(4, 3)
     state = {k: v.clone() for k, v in layer.state_dict().items()}
