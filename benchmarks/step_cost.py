@@ -4,6 +4,7 @@ CPU time goes (torch.profiler). Used by ``benchmarks/throughput.py``."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import torch as th
 from stable_baselines3 import SAC
@@ -109,6 +110,20 @@ def profile_rows(model: VIBMetaSAC, steps: int = 3) -> tuple[list[str], list[str
     return category_rows, top_rows, {name: 100 * us / whole for name, us in shares.items()}
 
 
+def best_cpu_seconds(fns: dict[str, Callable[[], object]], repeats: int, n_rounds: int) -> dict[str, float]:
+    """Per function: the best of ``n_rounds`` interleaved rounds of CPU seconds per call (``repeats`` calls a round,
+    after one warm-up call)."""
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(n_rounds):
+        for name, fn in fns.items():
+            fn()
+            start = time.process_time()
+            for _ in range(repeats):
+                fn()
+            best[name] = min(best[name], (time.process_time() - start) / repeats)
+    return best
+
+
 # -- the critic ensemble's two paths ----------------------------------------------------------------------------
 def ensemble_path_rows(
     sizes: tuple[tuple[int, int], ...] = ((256, 64), (1024, 64), (256, 300), (1024, 300), (4096, 64), (4096, 300)),
@@ -122,16 +137,13 @@ def ensemble_path_rows(
             ensemble = QEnsemble(28, [width] * 3, n_critics=2)
             ensemble.activation.inplace = True  # as the policy sets it
             x, actions = th.randn(rows, 22), th.randn(rows, 6, requires_grad=True)
-            repeats = max(3, int(3e7 / (rows * width * width)))
-            best = {"batched": float("inf"), "sequential": float("inf")}
-            for _ in range(n_rounds):
-                for path in best:
-                    critics.BATCHED_MAX_ELEMENTS = 10**9 if path == "batched" else 0
-                    ensemble(x, actions).sum().backward()
-                    start = time.process_time()
-                    for _ in range(repeats):
-                        ensemble(x, actions).sum().backward()
-                    best[path] = min(best[path], (time.process_time() - start) / repeats)
+
+            def run(limit: int, ensemble: QEnsemble = ensemble, x: th.Tensor = x, a: th.Tensor = actions) -> None:
+                critics.BATCHED_MAX_ELEMENTS = limit
+                ensemble(x, a).sum().backward()
+
+            fns = {"batched": lambda: run(10**9), "sequential": lambda: run(0)}
+            best = best_cpu_seconds(fns, repeats=max(3, int(3e7 / (rows * width * width))), n_rounds=n_rounds)
             b, s = best["batched"] * 1e3, best["sequential"] * 1e3
             rows_out.append(f"| {rows:,} | {width} | {b:.2f} | {s:.2f} | {b / s:.2f} |")
     finally:

@@ -20,6 +20,7 @@ buffer memory. One run, one machine, one thread count, peers measured interleave
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import os
 import platform
@@ -124,18 +125,14 @@ def matmul_case(seconds: float, m: int = 2048, k: int = 2048, n: int = 2048, one
     return Case(f"{'oneDNN' if onednn else 'torch.mm (MKL)'} {shape}", run, 2.0 * m * k * n, seconds)
 
 
-def mkl_train_case(name: str, model: Any, batch: int, per_step: int, seconds: float) -> Case:
-    """As :func:`train_case`, every product of the step on MKL (``SB3_VIB_ONEDNN=0``)."""
+def train_case(name: str, model: Any, batch: int, per_step: int, seconds: float, mkl: bool = False) -> Case:
+    """``model.train`` timed; ``mkl``: with every product of the step on MKL (as ``SB3_VIB_ONEDNN=0``)."""
 
     def run(k: int) -> None:
-        with mkl_gemms():
+        with mkl_gemms() if mkl else contextlib.nullcontext():
             model.train(k, batch)
 
     return Case(name, run, per_step, seconds)
-
-
-def train_case(name: str, model: Any, batch: int, per_step: int, seconds: float) -> Case:
-    return Case(name, lambda k: model.train(k, batch), per_step, seconds)
 
 
 def rounds(cases: list[Case], n_rounds: int) -> None:
@@ -246,7 +243,7 @@ def main() -> None:
     vib_demo = vib_model(4, 64, policy_kwargs=demo["policy_kwargs"], context_batch_size=demo["context_batch_size"])
     sac_demo = sac_model(256, net_arch=demo["policy_kwargs"]["net_arch"])
     s = args.seconds
-    onednn = linear_layers.USE_ONEDNN  # else the oneDNN rows would repeat the MKL ones
+    onednn = linear_layers.onednn_enabled()  # else the oneDNN rows would repeat the MKL ones
     matmuls = [matmul_case(s), *([matmul_case(s, onednn=True)] if onednn else []), matmul_case(s, 4096, 300, 300)]
     cases = [
         train_case("VIBMetaSAC 16 x 256", vib_large, 256, 4096, s),
@@ -256,9 +253,10 @@ def main() -> None:
         train_case("VIBMetaSAC 4 x 64, demo nets", vib_demo, 64, 256, s),
         train_case("SAC 256, demo nets", sac_demo, 256, 256, s),
     ]
+    vm = None  # the same VIBMetaSAC step on MKL
     if onednn:
-        vib_mkl = vib_model(16, 256)
-        cases.append(mkl_train_case("VIBMetaSAC 16 x 256, MKL GEMMs (SB3_VIB_ONEDNN=0)", vib_mkl, 256, 4096, s))
+        vm = train_case("VIBMetaSAC 16 x 256, MKL GEMMs (SB3_VIB_ONEDNN=0)", vib_model(16, 256), 256, 4096, s, mkl=True)
+        cases.append(vm)
     if not args.no_compile:
         vib_compiled = vib_model(16, 256)
         compile_networks(vib_compiled)
@@ -314,7 +312,6 @@ def main() -> None:
     backends = backend_rows()
     layer_pct = 100 * layer.rate("cpu") * layer.per_unit / mm_rate["cpu"]
     passes = share["ReLU and its backward"] + share["copies (mostly addmm's bias broadcast)"]
-    vm = cases[6] if onednn else None  # the same VIBMetaSAC step on MKL
     ratio_mkl = {k: vl.rate(k) / vm.rate(k) for k in kinds} if vm else None
 
     def fmt(r: dict[str, float], a: Case, b: Case) -> str:

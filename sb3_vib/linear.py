@@ -1,18 +1,19 @@
 """Linear layers whose large float32 GEMMs run on oneDNN, where MKL's are slow at the networks' widths.
 
-``torch.nn.functional.linear`` on a CPU runs MKL's sgemm. At widths that are not a multiple of 16, as the paper's 300,
-MKL's kernels on some CPUs run far below their peak: on an AMD EPYC (Zen 4) a 4096 x 300 @ 300 x 300 product ran at
-~50 GFLOP/s against ~80 at 304 wide and ~90 in oneDNN's matmul (benchmarks/throughput.py, "GEMM backends"). oneDNN
-is the CPU library torch ships beside MKL; :func:`linear` runs a layer's forward product and its input gradient
-there when the product is large enough to pay for oneDNN's per-call overhead (~0.1 ms), and MKL otherwise (acting on
-one row, small batches). The weight gradient stays on MKL, which runs that shape well. The numbers are the same
-products up to float32 rounding (tests/test_linear.py compares values and gradients with ``F.linear``). On an Intel
-Xeon, MKL's 300-wide kernels already ran at 85% of its 2048^2 rate (benchmarks/results/throughput.md of 2026-12-18),
-so there oneDNN has less to gain; ``SB3_VIB_ONEDNN=0`` in the environment keeps every product on MKL.
+``torch.nn.functional.linear`` on a CPU runs MKL's sgemm. At the paper's width of 300, MKL's kernels on some CPUs run
+far below their peak: on an AMD EPYC (Zen 4) a 4096 x 300 @ 300 x 300 product ran at 56 GFLOP/s against 88 at width
+256, and at 93 in oneDNN's matmul (benchmarks/results/gemm_backends.md, written by benchmarks/gemm_backends.py).
+oneDNN is the CPU library torch ships beside MKL; :func:`linear` runs a layer's forward product and its input
+gradient there when the product is large enough to pay for oneDNN's fixed cost per call, and MKL otherwise (acting
+on one row, small batches); the weight gradient stays on MKL. The numbers are the same products up to float32
+rounding (tests/test_linear.py compares values and gradients with ``F.linear``). On an Intel Xeon, MKL's 300-wide
+kernels already ran at 85% of its 2048^2 rate (benchmarks/results/throughput.md of 2026-12-18), so there oneDNN has
+less to gain; ``SB3_VIB_ONEDNN=0`` in the environment keeps every product on MKL.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 
 import torch as th
@@ -24,11 +25,12 @@ ONEDNN_MIN_MACS = 2**25
 """oneDNN runs a product of at least this many multiply-adds (rows x in x out): at 16 x 256 rows the Table 2 nets'
 hidden layers (4096 x 300 x 300), the critics' first layer (4096 x 31 x 300) and the encoder's (1600 x 200 x 200);
 not 256 rows of a 300-wide layer (23M), not one row. Below it oneDNN's fixed cost per call (primitive lookup,
-weight reorder) outweighs its faster kernel: a 3x300 MLP's forward + backward on oneDNN ran at 0.93x MKL's speed at
-256 rows, 0.4-0.6x at 1 to 16 rows and 1.04x at 1024 rows (AMD EPYC, 1 thread); benchmarks/throughput.py measures
-both backends per layer shape."""
+weight reorder) outweighs its faster kernel: a 3x300 MLP's forward + backward on oneDNN ran at 0.89x MKL's speed at
+256 rows, 0.42-0.58x at 1 to 16 rows, 1.05x at 1024 rows and 1.26x at 4096 (AMD EPYC, 1 thread;
+benchmarks/results/gemm_backends.md)."""
 
 
+@functools.cache  # probed at the first large product, not at import
 def _onednn_usable() -> bool:
     """Whether this torch build has oneDNN's linear op and it agrees with ``F.linear`` on a small product."""
     op = getattr(getattr(th.ops, "mkldnn", None), "_linear_pointwise", None)
@@ -42,9 +44,14 @@ def _onednn_usable() -> bool:
         return False
 
 
-USE_ONEDNN = os.environ.get("SB3_VIB_ONEDNN", "1") != "0" and _onednn_usable()
-"""Whether :func:`linear` may take the oneDNN path: this build has it, and ``SB3_VIB_ONEDNN=0`` was not set (the
-switch for comparing the two backends, as benchmarks/throughput.py does, or for a CPU where MKL is the faster)."""
+USE_ONEDNN = os.environ.get("SB3_VIB_ONEDNN", "1") != "0"
+"""The switch: whether :func:`linear` may take the oneDNN path (``SB3_VIB_ONEDNN=0`` turns it off, for comparing the
+two backends, as benchmarks/throughput.py does, or for a CPU where MKL is the faster)."""
+
+
+def onednn_enabled() -> bool:
+    """Whether :func:`linear` takes the oneDNN path for large products: the switch is on and this build has the op."""
+    return USE_ONEDNN and _onednn_usable()
 
 
 def _onednn(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
@@ -74,10 +81,10 @@ class _OneDNNLinear(th.autograd.Function):
 def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None = None) -> th.Tensor:
     """``F.linear(x, weight, bias)`` (weight ``(out, in)``, any strides), on oneDNN for large float32 CPU products."""
     if (
-        USE_ONEDNN
-        and x.device.type == "cpu"
+        x.device.type == "cpu"
         and x.dtype == weight.dtype == th.float32
         and x.numel() * weight.shape[0] >= ONEDNN_MIN_MACS
+        and onednn_enabled()
     ):
         return _OneDNNLinear.apply(x, weight, bias)
     return F.linear(x, weight, bias)

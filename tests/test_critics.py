@@ -104,18 +104,18 @@ def _assert_close(actual: th.Tensor, expected: th.Tensor, before: th.Tensor) -> 
 @pytest.mark.parametrize("n_critics", [1, 2, 3])
 def test_one_gradient_step_equals_the_plain_formulation(monkeypatch, n_critics, path):
     """``onednn``: every product of the step (not of the plain one) through sb3_vib/linear.py's oneDNN path."""
-    if path == "onednn" and not linear_layers.USE_ONEDNN:
+    if path == "onednn" and not linear_layers.onednn_enabled():
         pytest.skip("no usable oneDNN linear op, or SB3_VIB_ONEDNN=0")
     monkeypatch.setattr(critics, "BATCHED_MAX_ELEMENTS", 10**9 if path == "batched" else 0)
     model = _model(n_critics)
     before = copy.deepcopy(model.policy)
     context, batch = _meta_batch(model)
     expected, q_nets = _plain_step(model, context, batch, seed=5)
-    calls = []
+    calls = []  # oneDNN products of the step: all of them on the onednn path, none at these sizes otherwise
+    onednn = linear_layers._onednn
+    monkeypatch.setattr(linear_layers, "_onednn", lambda *args: calls.append(1) or onednn(*args))
     if path == "onednn":
         monkeypatch.setattr(linear_layers, "ONEDNN_MIN_MACS", 0)
-        onednn = linear_layers._onednn
-        monkeypatch.setattr(linear_layers, "_onednn", lambda *args: calls.append(1) or onednn(*args))
     th.manual_seed(5)
     model._gradient_step(context, batch)
     assert (len(calls) > 0) == (path == "onednn")

@@ -9,7 +9,7 @@ from torch import nn
 import sb3_vib.linear as linear
 from sb3_vib.linear import Linear, use_onednn_linears_
 
-needs_onednn = pytest.mark.skipif(not linear.USE_ONEDNN, reason="no usable oneDNN linear op, or SB3_VIB_ONEDNN=0")
+needs_onednn = pytest.mark.skipif(not linear.onednn_enabled(), reason="no usable oneDNN linear op, or SB3_VIB_ONEDNN=0")
 
 
 def _values_and_grads(fn, x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> list[th.Tensor]:
@@ -70,7 +70,7 @@ def test_policy_mlps_use_it_with_nn_linears_parameters():
 
     policy = tiny_model().policy
     linears = [m for m in policy.modules() if isinstance(m, nn.Linear)]
-    assert linears and all(type(m) is Linear for m in linears)  # actor, critics' copies, V, V_target, encoder
+    assert linears and all(type(m) is Linear for m in linears)  # actor, V, V_target, encoder
 
 
 @needs_onednn
