@@ -8,44 +8,21 @@ ProMP and RL2 runs; VIBMetaSAC's come from ``benchmarks/pearl_curve.py`` in the 
 subset of them. ``--readme`` also writes the compact table of the README's "Reproducing the paper" section, between
 its two marker lines (``README_BEGIN``, ``README_END``), so the README's figures are the report's.
 
-Definitions (written into table3.md):
-
-- A method's curve on a family: the mean over seeds (and std) of the meta-test return against meta-training env
-  steps, each seed's curve interpolated (linearly in log steps) onto the union of their meta-test steps, within
-  the steps every seed reached.
-- A baseline's asymptote: the mean of its mean curve over its last ``max(2, ceil(10%))`` meta-test points. Its
-  steps to the asymptote: the first meta-test point at which the mean curve reaches it. It has *plateaued* when,
-  on the curve interpolated linearly in log steps, its mean over the last tenth of its log-step span exceeds its
-  mean over the tenth before by at most 5% of the curve's rise (asymptote minus first point); else its asymptote is
-  not reached yet and the ratio is marked a lower bound. The check spans log steps, not meta-test points, so that
-  it does not depend on where runs placed their meta-tests (a resumed run adds one at each segment's end).
-- Ratio (Section 4.2): a baseline's steps to its asymptote / the steps at which VIBMetaSAC's mean curve (PEARL
-  protocol ``return``) first reaches that return. Also a lower bound when VIBMetaSAC reaches it at its first
-  meta-test point, marked "at VIBMetaSAC's first meta-test" (summary.json: ``times_at_first_meta_test`` lists those
-  baselines): such a bound compares the baseline's asymptote with VIBMetaSAC's starting level, not with anything
-  VIBMetaSAC learned; undefined when VIBMetaSAC never reaches it, and when the baseline's asymptote is not above its
-  own first meta-test (it has not learned yet: on a flat curve the steps to the asymptote are where noise first
-  touches it, so a ratio would measure noise).
-- VIBMetaSAC's curve gets the same plateau check (5% of its rise from its first meta-test), so that where it never
-  reaches a baseline's asymptote the report says whether it has plateaued below it or is still rising.
-- Beside it, the same ratio read from VIBMetaSAC's Algorithm 2 curve (``algorithm2_return``: the paper's
-  meta-test, z re-inferred after every episode, episode 3), dashed in the figures.
+The definitions (how a curve, an asymptote, a trend and the ratio are read) are those of
+``benchmarks/table3_analysis.py``, written into table3.md.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import table3_analysis
 from summary import update_summary
+from table3_analysis import BASELINES, OURS, curve_arrays, family_results, load_runs
 
 from sb3_vib.plotting import curve_figure, plot_band, save_curve_figure
 
@@ -66,145 +43,22 @@ PAPER_RATIO = {
     "Walker2dParams-v0": 200,
     "AntParams-v0": 200,
 }
-BASELINES = ("MAML-TRPO", "ProMP", "RL2")
-OURS = "VIBMetaSAC"
-ALGORITHM2 = "algorithm2_return"  # VIBMetaSAC's second reading of each meta-test (pearl_curve.py writes both)
-PLATEAU_TOLERANCE = 0.05
-PLATEAU_SPAN = 0.1  # the plateau check's window: a tenth of the curve's log-step span
-PLATEAU_GRID = 201  # evenly spaced log steps the check averages over (20 per window)
 README_BEGIN = "<!-- the table below is written by benchmarks/table3_report.py --readme README.md -->"
 README_END = "<!-- end of table3_report.py's table -->"
 
 
-def load_runs(dirs: list[Path]) -> dict[str, dict[str, list[dict[str, Any]]]]:
-    """``{env_id: {method: [run, ...]}}`` from every run JSON with a non-empty curve (later dirs win per file)."""
-    by_name: dict[str, dict[str, Any]] = {}
-    for d in dirs:
-        for path in sorted(d.glob("*_seed*.json")):
-            run = json.loads(path.read_text())
-            if run.get("curve"):
-                by_name[path.name] = run
-    runs: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
-    for run in by_name.values():
-        runs[run["env_id"]][run["method"]].append(run)
-    return runs
-
-
-def mean_curve(runs: list[dict[str, Any]], key: str = "return") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(steps, mean, std) over seeds, interpolated in log steps on the union of steps all seeds cover."""
-    curves = [
-        (np.array([p["env_steps"] for p in r["curve"]], float), np.array([p[key] for p in r["curve"]], float))
-        for r in runs
-    ]
-    low, high = max(c[0][0] for c in curves), min(c[0][-1] for c in curves)
-    grid = np.unique(np.concatenate([c[0] for c in curves]))
-    grid = grid[(grid >= low) & (grid <= high)]
-    values = np.stack([np.interp(np.log(grid), np.log(s), v) for s, v in curves])
-    return grid, values.mean(0), values.std(0)
-
-
-def asymptote(steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
-    """The asymptote of a mean curve, the steps that first reach it, and whether the curve has plateaued."""
-    window = max(2, math.ceil(0.1 * len(mean)))
-    value = float(mean[-window:].mean())
-    rise = value - float(mean[0])
-    reached = int(np.flatnonzero(mean >= value)[0])
-    last, before = last_span_means(steps, mean) if len(mean) > 2 else (None, None)
-    tolerance = PLATEAU_TOLERANCE * abs(rise)
-    return {
-        "asymptotic_return": value,
-        "steps_to_asymptote": int(steps[reached]),
-        "plateaued": last is not None and last - before <= tolerance,
-        "learned": rise > 0,
-        "plateau_check": {"last_tenth": last, "tenth_before": before, "tolerance": tolerance},
-    }
-
-
-def last_span_means(steps: np.ndarray, mean: np.ndarray) -> tuple[float, float]:
-    """The curve's means over the last ``PLATEAU_SPAN`` of its log-step span and over the span before it.
-
-    Both means are taken on the curve interpolated linearly in log steps (as seeds are merged) at evenly spaced log
-    steps, so they weigh each stretch of log steps alike however densely runs placed their meta-tests there: counted
-    in meta-test points, the extra points at the ends of a resumed run's segments would shrink the window to a short
-    stretch of steps on which a still-rising curve looks flat.
-    """
-    log_steps = np.log(steps)
-    grid = np.linspace(log_steps[0], log_steps[-1], PLATEAU_GRID)
-    curve = np.interp(grid, log_steps, mean)
-    span = PLATEAU_SPAN * (log_steps[-1] - log_steps[0])
-    last = grid >= log_steps[-1] - span
-    before = (grid >= log_steps[-1] - 2 * span) & ~last
-    return float(curve[last].mean()), float(curve[before].mean())
-
-
-def first_reach(steps: np.ndarray, mean: np.ndarray, target: float) -> tuple[int | None, bool]:
-    """(steps at which ``mean`` first reaches ``target`` or None, whether that is its first point)."""
-    hits = np.flatnonzero(mean >= target)
-    return (int(steps[hits[0]]), bool(hits[0] == 0)) if len(hits) else (None, False)
-
-
-def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
-    """Per method: seeds, curve, asymptote; per baseline: the ratio against VIBMetaSAC where it is defined."""
-    out: dict[str, Any] = {"methods": {}, "ratios": {}, "ratios_algorithm2": {}}
-    for method, runs in env_runs.items():
-        steps, mean, std = mean_curve(runs)
-        record = {
-            "seeds": sorted(r["seed"] for r in runs),
-            "meta_train_env_steps": int(steps[-1]),
-            "complete": all(r.get("complete") for r in runs),
-            "curve": [
-                {"env_steps": int(s), "return": float(m), "std": float(d)}
-                for s, m, d in zip(steps, mean, std, strict=True)
-            ],
-        }
-        check = asymptote(steps, mean)
-        if method != OURS:
-            record.update(check)
-        else:  # VIBMetaSAC's own asymptote is no Table 3 figure, its plateau check is
-            record.update(plateaued=check["plateaued"], plateau_check=check["plateau_check"])
-            if all(ALGORITHM2 in p for r in runs for p in r["curve"]):
-                a2_steps, a2_mean, _ = mean_curve(runs, ALGORITHM2)
-                record["algorithm2_curve"] = [
-                    {"env_steps": int(s), "return": float(m)} for s, m in zip(a2_steps, a2_mean, strict=True)
-                ]
-        out["methods"][method] = record
-    ours = out["methods"].get(OURS)
-    if ours is None:
-        return out
-    readings = {"ratios": ours["curve"], "ratios_algorithm2": ours.get("algorithm2_curve")}
-    for key, curve in readings.items():
-        if curve is None:
-            continue
-        steps, mean = curve_arrays(curve)
-        plateaued = asymptote(steps, mean)["plateaued"]  # once per reading, for every baseline's ratio
-        for method in (m for m in BASELINES if m in out["methods"]):
-            out[key][method] = {**section_4_2_ratio(out["methods"][method], steps, mean), "vib_plateaued": plateaued}
-    return out
-
-
-def curve_arrays(curve: list[dict[str, Any]], key: str = "return") -> tuple[np.ndarray, np.ndarray]:
-    """(env steps, ``key``) of a mean curve as family_results records it."""
-    return np.array([p["env_steps"] for p in curve], float), np.array([p[key] for p in curve], float)
-
-
-def section_4_2_ratio(base: dict[str, Any], steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
-    """A baseline's steps to its asymptote over the steps at which VIBMetaSAC's mean curve first reaches it."""
-    ours_steps, at_first = first_reach(steps, mean, base["asymptotic_return"])
-    defined = ours_steps is not None and base["learned"]
-    ratio = base["steps_to_asymptote"] / ours_steps if defined else None
-    lower = ratio is not None and (not base["plateaued"] or at_first)
-    return {
-        "ratio": ratio,
-        "lower_bound": lower,
-        "vib_steps": ours_steps,
-        "at_first_meta_test": at_first,
-        "baseline_learned": base["learned"],
-    }
-
-
 def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
     """Update only this script's keys of ``env_id`` in ``summary.json`` (the baselines' records and ratios)."""
-    keys = ("seeds", "meta_train_env_steps", "asymptotic_return", "steps_to_asymptote", "plateaued", "learned", "curve")
+    keys = (
+        "seeds",
+        "meta_train_env_steps",
+        "asymptotic_return",
+        "steps_to_asymptote",
+        "plateaued",
+        "trend",
+        "learned",
+        "curve",
+    )
     entries: dict[str, Any] = {}
     for method in BASELINES:
         if method in family["methods"]:
@@ -261,12 +115,21 @@ def _ratio_cell(r: dict[str, Any] | None) -> str:
         return "no VIBMetaSAC run"
     if not r["baseline_learned"]:
         return "none: the baseline is not above its first meta-test yet"
+    if r.get("baseline_fell"):
+        return "none: the baseline fell in its last tenth (its last points are no asymptote)"
     if r["ratio"] is None:
-        if r["vib_plateaued"]:
-            return "VIBMetaSAC does not reach it: its curve has plateaued below it"
-        return "VIBMetaSAC does not reach it yet: its curve is still rising"
+        return VIB_SHORT_OF_IT[r["vib_trend"]]
     first = " (at VIBMetaSAC's first meta-test)" if r["at_first_meta_test"] else ""
     return _ratio_value(r) + first
+
+
+VIB_SHORT_OF_IT = {
+    "plateaued": "VIBMetaSAC does not reach it: its curve has plateaued below it",
+    "rising": "VIBMetaSAC does not reach it yet: its curve is still rising",
+    "fell": "VIBMetaSAC does not reach it: its curve fell in its last tenth",
+}
+FELL = "fell in its last tenth"
+TREND_CELL = {"plateaued": "yes", "rising": "no", "fell": "no: fell in its last tenth"}
 
 
 def _ratio_value(r: dict[str, Any]) -> str:
@@ -299,7 +162,7 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
         "",
         f"Command: `{command}` (merges every run in the run directories; each run's own command is listed below).",
         "",
-        __doc__.split("Definitions (written into table3.md):", 1)[1].strip(),
+        table3_analysis.__doc__.split("Definitions (written into table3.md):", 1)[1].strip(),
         "",
         "| family | method | seeds | meta-train env steps | asymptotic return | steps to asymptote | plateaued "
         "| VIBMetaSAC steps to it | ratio (ours) | Algorithm 2 reading: steps to it, ratio | paper |",
@@ -320,7 +183,7 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
             lines.append(
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps']:,} | "
                 f"{_fmt(rec.get('asymptotic_return'))} | {_fmt(rec.get('steps_to_asymptote'), 0)} | "
-                f"{'yes' if rec['plateaued'] else 'no'} | {vib_steps} | "
+                f"{TREND_CELL[rec['trend']]} | {vib_steps} | "
                 f"{ratio} | {algorithm2} | {paper} |"
             )
     lines += [
@@ -352,7 +215,8 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
 def plateau_table(families: dict[str, Any]) -> list[str]:
     """table3.md's lines giving each method's plateau check: its two log-step tenths' means, gain and tolerance."""
     lines = [
-        "The plateau check of each method (means of its mean curve over the last two tenths of its log-step span):",
+        "The trend check of each method (means of its mean curve over the last two tenths of its log-step span; "
+        "plateaued when the gain is within the tolerance either way, fell when it is below minus the tolerance):",
         "",
         "| family | method | mean over the tenth before | mean over the last tenth | gain | tolerance (5% of rise) |",
         "|---|---|---|---|---|---|",
@@ -380,11 +244,11 @@ def readme_table(families: dict[str, Any]) -> str:
         family = families[env_id]
         for method, rec in family["methods"].items():
             if method == OURS:
-                plateau = "plateaued" if rec["plateaued"] else "still rising"
+                plateau = {"plateaued": "plateaued", "rising": "still rising"}.get(rec["trend"], FELL)
                 reading = f"{rec['curve'][-1]['return']:.1f} at its last meta-test (PEARL protocol; {plateau})"
                 ratio = ""
             else:
-                plateau = "plateaued" if rec["plateaued"] else "not plateaued"
+                plateau = {"plateaued": "plateaued", "rising": "not plateaued"}.get(rec["trend"], FELL)
                 plateau = plateau if rec["learned"] else "not above its first meta-test"
                 reading = f"{rec['asymptotic_return']:.1f} asymptote ({plateau})"
                 ratio = _ratio_cell(family["ratios"].get(method))

@@ -50,7 +50,8 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
         "vib_steps": 400,
         "at_first_meta_test": False,
         "baseline_learned": True,
-        "vib_plateaued": True,
+        "baseline_fell": False,
+        "vib_trend": "plateaued",
     }
 
     rising = _run("MAML-TRPO", steps, [-100, -90, -80, -70, -60, -50, -40, -30, -20, -10])  # no plateau
@@ -103,6 +104,45 @@ def test_plateau_check_is_not_fooled_by_the_meta_tests_of_resumed_segments():
     assert record["plateaued"] and record["asymptotic_return"] == -40
 
 
+def test_a_curve_that_fell_in_its_last_tenth_is_neither_plateaued_nor_given_a_ratio(tmp_path):
+    """ProMP on Walker2dParams held ~350 for 28M steps, then collapsed to ~200: the mean of its last points (274.6)
+    is no asymptote, and the old check, which asked only that the last tenth is not above the tenth before, read it
+    as a plateau and gave an "exact" ratio. A fall beyond the tolerance is its own verdict, with no ratio."""
+    report = _report()
+    steps = [10**k for k in range(1, 11)]
+    collapsed = _run("ProMP", steps, [-100, -80, -60, -45, -40, -40, -40, -40, -65, -70])
+    ours = _plateau_and_ours()[1]  # -60 at 200: past the last points, -67.5
+    family = report.family_results({"ProMP": [collapsed], "VIBMetaSAC": [ours]})
+    record = family["methods"]["ProMP"]
+    assert record["trend"] == "fell" and not record["plateaued"]
+    check = record["plateau_check"]
+    assert check["last_tenth"] - check["tenth_before"] < -check["tolerance"]
+    ratio = family["ratios"]["ProMP"]
+    assert ratio["ratio"] is None and ratio["baseline_fell"] and ratio["vib_steps"] == 200
+    cell = "none: the baseline fell in its last tenth (its last points are no asymptote)"
+    assert report._ratio_cell(ratio) == cell
+    assert report.ratio_kind(ratio) == "none"
+    assert "| -67.5 asymptote (fell in its last tenth) |" in report.readme_table({"X-v0": family})
+    summary = tmp_path / "summary.json"
+    summary.write_text('{"X-v0": {"times_vs_ProMP": 46.8, "times_lower_bound": true}}')
+    report.merge_summary(summary, "X-v0", family)
+    merged = json.loads(summary.read_text())["X-v0"]
+    assert merged["ProMP"]["trend"] == "fell" and not merged["ProMP"]["plateaued"]
+    assert "times_vs_ProMP" not in merged and "times_lower_bound" not in merged  # the stale ratio is dropped
+    # a dip within the tolerance (5% of the rise of 60) is still a plateau
+    dipped = _run("ProMP", steps, [-100, -80, -60, -45, -40, -40, -40, -40, -41, -42])
+    record = report.family_results({"ProMP": [dipped]})["methods"]["ProMP"]
+    assert record["trend"] == "plateaued" and record["plateaued"]
+    # VIBMetaSAC's own curve falling, short of a baseline's asymptote, is said so
+    rising = _run("MAML-TRPO", steps, [-100 + 10 * k for k in range(10)])  # asymptote -15
+    fallen = _run("VIBMetaSAC", [100, 200, 400, 800, 1600, 3200], [-90, -60, -40, -39, -60, -65])
+    family = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [fallen]})
+    assert family["methods"]["VIBMetaSAC"]["trend"] == "fell"
+    assert report._ratio_cell(family["ratios"]["MAML-TRPO"]) == (
+        "VIBMetaSAC does not reach it: its curve fell in its last tenth"
+    )
+
+
 def test_a_missing_ratio_says_whether_vibmetasacs_curve_has_plateaued_below_the_baseline():
     """Where VIBMetaSAC never reaches a baseline's asymptote, the same plateau check on its own curve says whether
     it has levelled off below it (no ratio to expect) or is still rising (a run longer may give one)."""
@@ -118,7 +158,7 @@ def test_a_missing_ratio_says_whether_vibmetasacs_curve_has_plateaued_below_the_
         family = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [ours]})
         assert family["methods"]["VIBMetaSAC"]["plateaued"] is plateaued
         ratio = family["ratios"]["MAML-TRPO"]
-        assert ratio["ratio"] is None and ratio["vib_plateaued"] is plateaued
+        assert ratio["ratio"] is None and (ratio["vib_trend"] == "plateaued") is plateaued
         assert report._ratio_cell(ratio) == cell
         last = ours["curve"][-1]["return"]
         assert f"| {last:.1f} at its last meta-test (PEARL protocol; {reading}) |" in report.readme_table(
@@ -143,7 +183,8 @@ def test_report_reads_the_ratio_from_both_of_vibmetasacs_meta_test_readings(tmp_
         "vib_steps": 800,
         "at_first_meta_test": False,
         "baseline_learned": True,
-        "vib_plateaued": False,  # the Algorithm 2 curve, which rises to the end
+        "baseline_fell": False,
+        "vib_trend": "rising",  # the Algorithm 2 curve, which rises to the end
     }
     without = _run("VIBMetaSAC", [100, 200], [-90, -30])  # an older run, PEARL's protocol only
     assert report.family_results({"ProMP": [baseline], "VIBMetaSAC": [without]})["ratios_algorithm2"] == {}
