@@ -45,6 +45,14 @@ PAPER_RATIO = {
 }
 README_BEGIN = "<!-- the table below is written by benchmarks/table3_report.py --readme README.md -->"
 README_END = "<!-- end of table3_report.py's table -->"
+# what a ratio cell says where VIBMetaSAC never reaches a baseline's asymptote, by VIBMetaSAC's trend
+VIB_SHORT_OF_IT = {
+    "plateaued": "VIBMetaSAC does not reach it: its curve has plateaued below it",
+    "rising": "VIBMetaSAC does not reach it yet: its curve is still rising",
+    "fell": "VIBMetaSAC does not reach it: its curve fell in its last tenth",
+}
+FELL = "fell in its last tenth"
+TREND_CELL = {"plateaued": "yes", "rising": "no", "fell": f"no: {FELL}"}  # table3.md's "plateaued" column
 
 
 def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
@@ -121,15 +129,6 @@ def _ratio_cell(r: dict[str, Any] | None) -> str:
         return VIB_SHORT_OF_IT[r["vib_trend"]]
     first = " (at VIBMetaSAC's first meta-test)" if r["at_first_meta_test"] else ""
     return _ratio_value(r) + first
-
-
-VIB_SHORT_OF_IT = {
-    "plateaued": "VIBMetaSAC does not reach it: its curve has plateaued below it",
-    "rising": "VIBMetaSAC does not reach it yet: its curve is still rising",
-    "fell": "VIBMetaSAC does not reach it: its curve fell in its last tenth",
-}
-FELL = "fell in its last tenth"
-TREND_CELL = {"plateaued": "yes", "rising": "no", "fell": "no: fell in its last tenth"}
 
 
 def _ratio_value(r: dict[str, Any]) -> str:
