@@ -100,7 +100,8 @@ def plot_family(env_id: str, family: dict[str, Any], path: Path) -> None:
     for method, rec in family["methods"].items():
         (steps, mean), std = curve_arrays(rec["curve"]), curve_arrays(rec["curve"], "std")[1]
         color, n = colors.get(method, "black"), len(rec["seeds"])
-        plot_band(ax, steps, mean, std, color, f"{method} ({n} seed{'s' * (n > 1)})")
+        fell = ", " + FELL if rec["trend"] == "fell" else ""
+        plot_band(ax, steps, mean, std, color, f"{method} ({n} seed{'s' * (n > 1)}{fell})")
         if "algorithm2_curve" in rec:
             ax.plot(
                 *curve_arrays(rec["algorithm2_curve"]),
@@ -109,7 +110,7 @@ def plot_family(env_id: str, family: dict[str, Any], path: Path) -> None:
                 linewidth=1.2,
                 label=f"{method}, Algorithm 2 reading",
             )
-        if "asymptotic_return" in rec:
+        if "asymptotic_return" in rec and not fell:  # a fallen curve's last points are no asymptote
             ax.axhline(rec["asymptotic_return"], color=color, linestyle=":", linewidth=1.5)
     ax.set_xscale("log")
     save_curve_figure(
