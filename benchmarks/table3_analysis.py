@@ -47,7 +47,6 @@ ALGORITHM2 = "algorithm2_return"  # VIBMetaSAC's second reading of each meta-tes
 PLATEAU_TOLERANCE = 0.05
 PLATEAU_SPAN = 0.1  # the trend check's window: a tenth of the curve's log-step span
 PLATEAU_GRID = 201  # evenly spaced log steps the check averages over (20 per window)
-TRENDS = ("plateaued", "rising", "fell")
 
 
 def load_runs(dirs: list[Path]) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -97,9 +96,9 @@ def asymptote(steps: np.ndarray, mean: np.ndarray) -> dict[str, Any]:
 
 
 def trend(last: float | None, before: float | None, tolerance: float) -> str:
-    """One of :data:`TRENDS`: the last tenth's mean against the tenth before's, within ``tolerance`` either way
-    ("plateaued"), above it ("rising") or below it ("fell"). A curve of two points or fewer has no tenths to
-    compare: "rising", as nothing says it has settled."""
+    """The curve's trend from its last tenth's mean against the tenth before's: "plateaued" within ``tolerance``
+    either way, "rising" above it, "fell" below it. A curve of two points or fewer has no tenths to compare:
+    "rising", as nothing says it has settled."""
     if last is None or before is None or last - before > tolerance:
         return "rising"
     return "fell" if last - before < -tolerance else "plateaued"

@@ -53,6 +53,7 @@ VIB_SHORT_OF_IT = {
 }
 FELL = "fell in its last tenth"
 TREND_CELL = {"plateaued": "yes", "rising": "no", "fell": f"no: {FELL}"}  # table3.md's "plateaued" column
+TREND_WORDS = {"plateaued": "plateaued", "fell": FELL}  # the README's; "rising" reads per method
 
 
 def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
@@ -244,11 +245,11 @@ def readme_table(families: dict[str, Any]) -> str:
         family = families[env_id]
         for method, rec in family["methods"].items():
             if method == OURS:
-                plateau = {"plateaued": "plateaued", "rising": "still rising"}.get(rec["trend"], FELL)
+                plateau = TREND_WORDS.get(rec["trend"], "still rising")
                 reading = f"{rec['curve'][-1]['return']:.1f} at its last meta-test (PEARL protocol; {plateau})"
                 ratio = ""
             else:
-                plateau = {"plateaued": "plateaued", "rising": "not plateaued"}.get(rec["trend"], FELL)
+                plateau = TREND_WORDS.get(rec["trend"], "not plateaued")
                 plateau = plateau if rec["learned"] else "not above its first meta-test"
                 reading = f"{rec['asymptotic_return']:.1f} asymptote ({plateau})"
                 ratio = _ratio_cell(family["ratios"].get(method))

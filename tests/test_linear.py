@@ -49,6 +49,7 @@ def test_onednn_is_taken_for_large_float32_products_only():
     assert path(4096, th.float64) != "_OneDNNLinearBackward"
 
 
+@needs_onednn  # else the product is on MKL whatever the switch says
 def test_the_switch_keeps_every_product_on_mkl(monkeypatch):
     monkeypatch.setattr(linear, "USE_ONEDNN", False)  # as SB3_VIB_ONEDNN=0 sets it at import
     x = th.randn(4096, 300, requires_grad=True)
