@@ -5,8 +5,10 @@
 
 Reads every ``<env>_<method>_seed<k>.json`` of the run directories (``benchmarks/table3.py`` writes MAML-TRPO,
 ProMP and RL2 runs; VIBMetaSAC's come from ``benchmarks/pearl_curve.py`` in the same shape) and works with any
-subset of them. ``--readme`` also writes the compact table of the README's "Reproducing the paper" section, between
-its two marker lines (``README_BEGIN``, ``README_END``), so the README's figures are the report's.
+subset of them. ``--readme`` also writes the compact table of the README's "Reproducing the paper" section and the
+paragraph under it (the ratios by kind, each beside the paper's value, and those that differ on VIBMetaSAC's
+Algorithm 2 curve), between its two marker lines (``README_BEGIN``, ``README_END``), so the README's figures are the
+report's.
 
 The definitions (how a curve, an asymptote, a trend and the ratio are read) are those of
 ``benchmarks/table3_analysis.py``, written into table3.md.
@@ -257,7 +259,8 @@ def readme_table(families: dict[str, Any]) -> str:
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps'] / 1e6:.2f}M | "
                 f"{reading} | {ratio} | {_paper_cell(env_id, method)} |"
             )
-    return "\n".join(lines) + "\n\n" + ratio_kinds(families) + "\n\n"
+    sentences = [ratio_kinds(families), algorithm2_reading(families)]
+    return "\n".join(lines) + "\n\n" + " ".join(s for s in sentences if s) + "\n\n"
 
 
 RATIO_KINDS = {
@@ -277,15 +280,48 @@ def ratio_kind(r: dict[str, Any]) -> str:
 
 
 def ratio_kinds(families: dict[str, Any]) -> str:
-    """One paragraph under the README table: the ratios grouped by :func:`ratio_kind` (kinds with none left out)."""
+    """One paragraph under the README table: the ratios grouped by :func:`ratio_kind` (kinds with none left out),
+    each exact ratio and learned lower bound with the paper's value, and which of those are at or past it."""
     kinds: dict[str, list[str]] = {kind: [] for kind in RATIO_KINDS}
+    against_paper: list[tuple[str, bool]] = []  # (name and values, at or past the paper's value)
     for env_id in _families_with_runs(families):
         for method, r in families[env_id]["ratios"].items():
             kind = ratio_kind(r)
             value = _ratio_cell(r) if kind == "none" else _ratio_value(r)
-            kinds[kind].append(f"{env_id.removesuffix('-v0')} {method} ({value})")
+            paper = _paper_cell(env_id, method)
+            if kind in ("exact", "learned") and paper:
+                against_paper.append(
+                    (f"{_short(env_id)} {method} ({value} against {paper})", r["ratio"] >= PAPER_RATIO[env_id])
+                )
+                value += f"; paper {paper}"
+            kinds[kind].append(f"{_short(env_id)} {method} ({value})")
     parts = [f"{RATIO_KINDS[kind]}: {'; '.join(names)}" for kind, names in kinds.items() if names]
+    if against_paper:
+        past = [name for name, is_past in against_paper if is_past]
+        parts.append(
+            f"at or past the paper's value: {'; '.join(past)}" if past else "none at or past the paper's value yet"
+        )
     return ". ".join(p[0].upper() + p[1:] for p in parts) + "."
+
+
+def algorithm2_reading(families: dict[str, Any]) -> str:
+    """The sentence under the README table on the ratios read from VIBMetaSAC's Algorithm 2 curve: the baselines
+    whose ratio cell differs there from the PEARL-protocol one (empty where no ratio has an Algorithm 2 reading)."""
+    ratios = [(env_id, m, r) for env_id in _families_with_runs(families) for m, r in families[env_id]["ratios"].items()]
+    if not any(families[env_id].get("ratios_algorithm2", {}).get(method) for env_id, method, _ in ratios):
+        return ""
+    differ = []
+    for env_id, method, r in ratios:
+        a2 = families[env_id].get("ratios_algorithm2", {}).get(method)
+        cell = "no Algorithm 2 reading" if a2 is None else _ratio_cell(a2)
+        if a2 is None or cell != _ratio_cell(r):
+            differ.append(f"{_short(env_id)} {method} ({cell})")
+    same = "Read from VIBMetaSAC's Algorithm 2 curve (the paper's meta-test, table3.md), every ratio is the same"
+    return same + (f" but: {'; '.join(differ)}." if differ else ".")
+
+
+def _short(env_id: str) -> str:
+    return env_id.removesuffix("-v0")
 
 
 def readme_parts(path: Path) -> tuple[str, str]:

@@ -304,3 +304,41 @@ def test_ratio_kinds_group_exact_learned_first_and_missing_ratios():
     assert text.endswith(
         "): X ProMP-first (>= 7.9). No ratio: X RL2 (none: the baseline is not above its first meta-test yet)."
     )
+
+
+def test_ratio_kinds_set_each_learned_ratio_beside_the_papers_value_and_name_those_past_it():
+    report = _report()
+
+    def ratio(value, lower=True, first=False):
+        return {"ratio": value, "lower_bound": lower, "at_first_meta_test": first, "baseline_learned": True}
+
+    families = {
+        "HalfCheetahVel-v0": {"ratios": {"MAML-TRPO": ratio(220.0), "RL2": ratio(137.8)}},
+        "Walker2dParams-v0": {"ratios": {"MAML-TRPO": ratio(340.1), "ProMP": ratio(250.0, first=True)}},
+    }
+    text = report.ratio_kinds(families)
+    assert "HalfCheetahVel MAML-TRPO (>= 220.0; paper ≈4000); HalfCheetahVel RL2 (>= 137.8);" in text  # no RL2 value
+    assert "Walker2dParams MAML-TRPO (>= 340.1; paper ≈200)." in text
+    assert "Walker2dParams ProMP (>= 250.0)." in text  # a bound at VIBMetaSAC's first meta-test is set beside none
+    assert text.endswith("At or past the paper's value: Walker2dParams MAML-TRPO (>= 340.1 against ≈200).")
+    families["Walker2dParams-v0"]["ratios"]["MAML-TRPO"] = ratio(199.0)
+    assert report.ratio_kinds(families).endswith("None at or past the paper's value yet.")
+
+
+def test_algorithm2_reading_names_the_ratios_that_differ_on_vibmetasacs_algorithm2_curve():
+    report = _report()
+
+    def ratio(value):
+        return {"ratio": value, "lower_bound": True, "at_first_meta_test": False, "baseline_learned": True}
+
+    family = {
+        "ratios": {"MAML-TRPO": ratio(220.0), "RL2": ratio(137.8)},
+        "ratios_algorithm2": {"MAML-TRPO": ratio(220.0), "RL2": ratio(110.2)},
+    }
+    same = "Read from VIBMetaSAC's Algorithm 2 curve (the paper's meta-test, table3.md), every ratio is the same"
+    assert report.algorithm2_reading({"X-v0": family}) == same + " but: X RL2 (>= 110.2)."
+    family["ratios_algorithm2"]["RL2"] = ratio(137.8)
+    assert report.algorithm2_reading({"X-v0": family}) == same + "."
+    del family["ratios_algorithm2"]["RL2"]  # a VIBMetaSAC run without the Algorithm 2 reading
+    assert report.algorithm2_reading({"X-v0": family}) == same + " but: X RL2 (no Algorithm 2 reading)."
+    assert report.algorithm2_reading({"X-v0": {"ratios": {}, "ratios_algorithm2": {}}}) == ""
