@@ -140,9 +140,14 @@ def _ratio_value(r: dict[str, Any]) -> str:
     return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}"
 
 
-def _paper_cell(env_id: str, method: str) -> str:
+def _paper_ratio(env_id: str, method: str) -> int | None:
     """The paper's Table 3 value (it reports ratios against MAML and ProMP only)."""
-    return f"≈{PAPER_RATIO[env_id]}" if method in ("MAML-TRPO", "ProMP") and env_id in PAPER_RATIO else ""
+    return PAPER_RATIO.get(env_id) if method in ("MAML-TRPO", "ProMP") else None
+
+
+def _paper_cell(env_id: str, method: str) -> str:
+    paper = _paper_ratio(env_id, method)
+    return "" if paper is None else f"≈{paper}"
 
 
 def _family_order(env_ids: set[str]) -> list[str]:
@@ -288,12 +293,10 @@ def ratio_kinds(families: dict[str, Any]) -> str:
         for method, r in families[env_id]["ratios"].items():
             kind = ratio_kind(r)
             value = _ratio_cell(r) if kind == "none" else _ratio_value(r)
-            paper = _paper_cell(env_id, method)
-            if kind in ("exact", "learned") and paper:
-                against_paper.append(
-                    (f"{_short(env_id)} {method} ({value} against {paper})", r["ratio"] >= PAPER_RATIO[env_id])
-                )
-                value += f"; paper {paper}"
+            paper = _paper_ratio(env_id, method)
+            if kind in ("exact", "learned") and paper is not None:
+                against_paper.append((f"{_short(env_id)} {method} ({value} against ≈{paper})", r["ratio"] >= paper))
+                value += f"; paper ≈{paper}"
             kinds[kind].append(f"{_short(env_id)} {method} ({value})")
     parts = [f"{RATIO_KINDS[kind]}: {'; '.join(names)}" for kind, names in kinds.items() if names]
     if against_paper:
@@ -307,15 +310,18 @@ def ratio_kinds(families: dict[str, Any]) -> str:
 def algorithm2_reading(families: dict[str, Any]) -> str:
     """The sentence under the README table on the ratios read from VIBMetaSAC's Algorithm 2 curve: the baselines
     whose ratio cell differs there from the PEARL-protocol one (empty where no ratio has an Algorithm 2 reading)."""
-    ratios = [(env_id, m, r) for env_id in _families_with_runs(families) for m, r in families[env_id]["ratios"].items()]
-    if not any(families[env_id].get("ratios_algorithm2", {}).get(method) for env_id, method, _ in ratios):
+    pairs = [
+        (f"{_short(env_id)} {method}", r, families[env_id]["ratios_algorithm2"].get(method))
+        for env_id in _families_with_runs(families)
+        for method, r in families[env_id]["ratios"].items()
+    ]
+    if all(a2 is None for _, _, a2 in pairs):
         return ""
     differ = []
-    for env_id, method, r in ratios:
-        a2 = families[env_id].get("ratios_algorithm2", {}).get(method)
+    for name, r, a2 in pairs:
         cell = "no Algorithm 2 reading" if a2 is None else _ratio_cell(a2)
         if a2 is None or cell != _ratio_cell(r):
-            differ.append(f"{_short(env_id)} {method} ({cell})")
+            differ.append(f"{name} ({cell})")
     same = "Read from VIBMetaSAC's Algorithm 2 curve (the paper's meta-test, table3.md), every ratio is the same"
     return same + (f" but: {'; '.join(differ)}." if differ else ".")
 
@@ -384,7 +390,7 @@ def main() -> None:
     families = {env_id: family_results(env_runs) for env_id, env_runs in runs.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     for env_id, family in families.items():
-        plot_family(env_id, family, args.out / f"table3_{env_id.removesuffix('-v0')}.png")
+        plot_family(env_id, family, args.out / f"table3_{_short(env_id)}.png")
         merge_summary(args.out / "summary.json", env_id, family)
     text = markdown(runs, families, command)
     if args.notes is not None:
