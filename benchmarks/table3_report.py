@@ -79,19 +79,21 @@ def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
             seeds = entries[method]["seeds"]
             entries[method]["seeds"] = len(seeds) if isinstance(seeds, list) else seeds  # n, as VIBMetaSAC's
     present = [m for m in BASELINES if m in family["methods"]]  # a baseline without runs here keeps its keys
-    lower, at_first = False, []
+    lower, at_first = [], []
     for method in present:
         ratio = family["ratios"].get(method, {}).get("ratio")
         if ratio is not None:
             entries[f"times_vs_{method}"] = ratio
-            lower = lower or family["ratios"][method]["lower_bound"]
+            if family["ratios"][method]["lower_bound"]:
+                lower.append(method)
             if family["ratios"][method]["at_first_meta_test"]:
                 at_first.append(method)
-    if lower:
+    if lower:  # the flag, and which ratios it is about where a family mixes exact ratios and bounds
         entries["times_lower_bound"] = True
+        entries["times_lower_bound_for"] = lower
     if at_first:
         entries["times_at_first_meta_test"] = at_first
-    family_keys = ("times_lower_bound", "times_at_first_meta_test")
+    family_keys = ("times_lower_bound", "times_lower_bound_for", "times_at_first_meta_test")
     drop = tuple(f"times_vs_{m}" for m in present) + (family_keys if present else ())
     if entries or drop:
         update_summary(env_id, entries, path, drop)

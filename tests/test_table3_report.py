@@ -83,6 +83,11 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     report.merge_summary(summary, "Z-v0", report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]}))
     merged = json.loads(summary.read_text())
     assert merged["Z-v0"]["times_at_first_meta_test"] == ["ProMP"] and merged["Z-v0"]["times_lower_bound"]
+    mixed = report.family_results({"ProMP": [baseline], "MAML-TRPO": [rising], "VIBMetaSAC": [better]})
+    report.merge_summary(summary, "W-v0", mixed)  # one exact ratio beside one bound: the flag names the bound
+    merged = json.loads(summary.read_text())["W-v0"]
+    assert merged["times_vs_ProMP"] == 10**7 / 400 and merged["times_vs_MAML-TRPO"] == 10**10 / 800
+    assert merged["times_lower_bound"] and merged["times_lower_bound_for"] == ["MAML-TRPO"]
 
 
 def test_plateau_check_is_not_fooled_by_the_meta_tests_of_resumed_segments():
