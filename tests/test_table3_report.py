@@ -1,4 +1,5 @@
-"""benchmarks/table3_report.py: the Section 4.2 ratio, the merged curves, the run totals, summary.json, README."""
+"""benchmarks/table3_report.py: the Section 4.2 ratio, the merged curves, the run totals, summary.json, README; and
+table3_gap.py, which reads a family for each place a fall between two meta-tests could have come."""
 
 from __future__ import annotations
 
@@ -347,3 +348,23 @@ def test_algorithm2_reading_names_the_ratios_that_differ_on_vibmetasacs_algorith
     del family["ratios_algorithm2"]["RL2"]  # a VIBMetaSAC run without the Algorithm 2 reading
     assert report.algorithm2_reading({"X-v0": family}) == same + " but: X RL2 (no Algorithm 2 reading)."
     assert report.algorithm2_reading({"X-v0": {"ratios": {}, "ratios_algorithm2": {}}}) == ""
+
+
+def test_the_three_fillings_of_a_gap_bracket_the_reports_interpolated_reading():
+    _report()  # puts benchmarks/ on the path
+    gap = importlib.import_module("table3_gap")
+    steps = [10**k for k in range(1, 9)]
+    fallen = _run("ProMP", steps, [-100, -70, -50, -42, -40, -40, -41, -90], seed=1)  # -41 at 1e7, -90 at 1e8
+    other = _run("ProMP", steps, [-100, -75, -55, -45, -41, -40, -40, -40])
+    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -38])
+    runs = {"ProMP": [other, fallen], "VIBMetaSAC": [ours]}
+    i = gap.gap_index(fallen["curve"], None)
+    assert i == 6  # the largest fall is from 1e7 to 1e8
+    assert gap.gap_index(fallen["curve"], 10**7) == 6
+    at_once, interpolated, held = gap.readings(runs, "ProMP", 1, i)
+    plain = gap.family_results(runs)["methods"]["ProMP"]
+    assert interpolated["asymptotic_return"] == plain["asymptotic_return"]  # the report's own reading, untouched
+    assert at_once["asymptotic_return"] < interpolated["asymptotic_return"] < held["asymptotic_return"]
+    assert held["trend"] == "plateaued" and fallen["curve"][-1]["return"] == -90  # the caller's run is not edited
+    with pytest.raises(SystemExit, match="--after 5 is no meta-test"):
+        gap.gap_index(fallen["curve"], 5)

@@ -1,0 +1,115 @@
+"""What Table 3 reads when a seed fell between two meta-tests, for each place the fall could have come.
+
+table3.py meta-tests at log-spaced steps, so a run can drop far between two tests (ProMP's Walker2dParams seed 1:
+387.1 at 68.9M env steps, 10.0 at its next test, 89.0M). The report interpolates in log steps between the two; this
+script reads the family three ways with the report's own ``family_results``: the drop right after the earlier test,
+the report's interpolation, and the earlier level held up to the later test. It writes the table with its command
+and date to ``benchmarks/results/table3_gap_<env>_<method>_seed<k>.md``.
+
+    python benchmarks/table3_gap.py --env Walker2dParams-v0 --method ProMP --seed 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import datetime
+import sys
+from pathlib import Path
+from typing import Any
+
+from table3_analysis import family_results, load_runs
+
+RESULTS = Path(__file__).parent / "results"
+CASES = ("falls at once after the earlier test", "as interpolated (the report's reading)", "holds until the later test")
+
+
+def gap_index(curve: list[dict[str, Any]], after: int | None) -> int:
+    """The index of the earlier test of the gap: the point at ``after`` env steps, else the one before the largest
+    fall between consecutive tests."""
+    if after is not None:
+        hits = [i for i, p in enumerate(curve[:-1]) if p["env_steps"] == after]
+        if not hits:
+            steps = ", ".join(str(p["env_steps"]) for p in curve[:-1])
+            raise SystemExit(f"--after {after} is no meta-test of this run (but its last); pick one of: {steps}")
+        return hits[0]
+    return min(range(len(curve) - 1), key=lambda i: curve[i + 1]["return"] - curve[i]["return"])
+
+
+def with_gap_filled(curve: list[dict[str, Any]], i: int, case: str) -> list[dict[str, Any]]:
+    """``curve`` with the gap after point ``i`` filled as ``case`` says (``CASES``)."""
+    curve = copy.deepcopy(curve)
+    earlier, later = curve[i], curve[i + 1]
+    if case == CASES[0]:
+        curve.insert(i + 1, {**later, "env_steps": earlier["env_steps"] + 1})
+    elif case == CASES[2]:
+        later["return"] = earlier["return"]
+    return curve
+
+
+def readings(env_runs: dict[str, list[dict[str, Any]]], method: str, seed: int, i: int) -> list[dict[str, Any]]:
+    """Per case: the baseline's asymptote, steps to it, trend and both ratios against VIBMetaSAC."""
+    out = []
+    for case in CASES:
+        runs = {m: list(rs) for m, rs in env_runs.items()}
+        runs[method] = [
+            {**r, "curve": with_gap_filled(r["curve"], i, case)} if r["seed"] == seed else r for r in runs[method]
+        ]
+        family = family_results(runs)
+        rec = family["methods"][method]
+        ratios = [family[k].get(method, {}) for k in ("ratios", "ratios_algorithm2")]
+        out.append({"case": case, **{k: rec[k] for k in ("asymptotic_return", "steps_to_asymptote", "trend")}})
+        out[-1]["ratios"] = [(r.get("ratio"), r.get("vib_steps")) for r in ratios]
+    return out
+
+
+def _ratio(ratio: float | None, vib_steps: int | None) -> str:
+    return "none" if ratio is None else f"{ratio:.1f} ({vib_steps:,})"
+
+
+def markdown(rows: list[dict[str, Any]], gap: tuple[dict[str, Any], dict[str, Any]], command: str) -> str:
+    earlier, later = gap
+    lines = [
+        f"Command: `{command}` ({datetime.datetime.now(datetime.UTC).date()})",
+        "",
+        f"The gap: {earlier['return']:.1f} at {earlier['env_steps']:,} env steps, {later['return']:.1f} at"
+        f" {later['env_steps']:,}.",
+        "",
+        "| the seed in the gap | asymptote | first reached | trend | ratio (PEARL protocol, at) | Algorithm 2 (at) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        (pearl, a2) = r["ratios"]
+        lines.append(
+            f"| {r['case']} | {r['asymptotic_return']:.1f} | {r['steps_to_asymptote']:,} | {r['trend']} |"
+            f" {_ratio(*pearl)} | {_ratio(*a2)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--env", required=True, help="env id, e.g. Walker2dParams-v0")
+    parser.add_argument("--method", required=True, help="the baseline, e.g. ProMP")
+    parser.add_argument("--seed", type=int, required=True)
+    parser.add_argument("--after", type=int, help="env steps of the gap's earlier meta-test (default: largest fall)")
+    parser.add_argument("--runs-dir", type=Path, default=RESULTS / "table3_runs")
+    parser.add_argument("--out", type=Path, help="default: benchmarks/results/table3_gap_<env>_<method>_seed<k>.md")
+    args = parser.parse_args()
+    env_runs = load_runs([args.runs_dir]).get(args.env, {})
+    run = next((r for r in env_runs.get(args.method, []) if r["seed"] == args.seed), None)
+    if run is None or len(run["curve"]) < 2:
+        raise SystemExit(f"no {args.method} run of {args.env} seed {args.seed} with 2 meta-tests in {args.runs_dir}")
+    i = gap_index(run["curve"], args.after)
+    text = markdown(
+        readings(env_runs, args.method, args.seed, i),
+        (run["curve"][i], run["curve"][i + 1]),
+        "python benchmarks/table3_gap.py " + " ".join(sys.argv[1:]),
+    )
+    out = args.out or RESULTS / f"table3_gap_{args.env.removesuffix('-v0')}_{args.method}_seed{args.seed}.md"
+    out.write_text(text)
+    print(text + f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
