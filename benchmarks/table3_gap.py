@@ -43,7 +43,7 @@ def with_gap_filled(curve: list[dict[str, Any]], i: int, case: str) -> list[dict
     if case == CASES[0]:
         curve.insert(i + 1, {**later, "env_steps": earlier["env_steps"] + 1})
     elif case == CASES[2]:
-        later["return"] = earlier["return"]
+        curve.insert(i + 1, {**earlier, "env_steps": later["env_steps"] - 1})
     return curve
 
 

@@ -355,7 +355,7 @@ def test_the_three_fillings_of_a_gap_bracket_the_reports_interpolated_reading():
     gap = importlib.import_module("table3_gap")
     steps = [10**k for k in range(1, 9)]
     fallen = _run("ProMP", steps, [-100, -70, -50, -42, -40, -40, -41, -90], seed=1)  # -41 at 1e7, -90 at 1e8
-    other = _run("ProMP", steps, [-100, -75, -55, -45, -41, -40, -40, -40])
+    other = _run("ProMP", [*steps[:-1], 5 * 10**7], [-100, -75, -55, -45, -41, -40, -40, -40])  # ends in the gap
     ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -38])
     runs = {"ProMP": [other, fallen], "VIBMetaSAC": [ours]}
     i = gap.gap_index(fallen["curve"], None)
