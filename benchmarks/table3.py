@@ -12,10 +12,11 @@ segment per session, each budgeted by ``--budget-minutes``; see ``table3_record.
 run is refused. ``env_steps`` counts meta-training env steps only (meta-test episodes are not counted);
 ``complete`` is true when ``--max-env-steps`` was reached. MAML-TRPO / ProMP ``return``: the papers' meta-test, the
 mean over held-out test tasks of the return after one inner step (``pre_update_return`` beside it); a point with
-``"segment_end": true`` was measured where a segment stopped, off the schedule. RL2 ``return``: the mean over test
-tasks of the trial's last episode. The paper's budget (ProMP's run scripts: meta-batch 40, 20 episodes per task,
-1001 iterations) is ``--meta-batch 40 --episodes-per-task 20 --max-env-steps 320000000``; defaults are scaled down
-for one CPU core.
+``"segment_end": true`` was measured where a segment stopped, off the schedule, and one with ``"probe": true`` by
+``--probe-factor`` (a meta-test that leaves the run's trajectory as it was: ``table3_gap.py`` reads it, the reports
+keep to the schedule's points). RL2 ``return``: the mean over test tasks of the trial's last episode. The paper's
+budget (ProMP's run scripts: meta-batch 40, 20 episodes per task, 1001 iterations) is ``--meta-batch 40
+--episodes-per-task 20 --max-env-steps 320000000``; defaults are scaled down for one CPU core.
 """
 
 from __future__ import annotations
@@ -78,13 +79,16 @@ def run_meta_pg(args: argparse.Namespace, record: RunRecord, state: dict[str, An
             eval_time = _evaluate(algo, record, info, iter_time)
             next_eval = max(next_eval * args.eval_factor, algo.meta_train_env_steps + 1)
             record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
+        elif _probe_due(args, record, algo):
+            eval_time = _probe(algo, record, iter_time)
+            record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
         elif time.time() - record.saved_at > 60 * args.checkpoint_minutes:  # meta-tests grow far apart
             record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
     # the state before the segment's closing meta-test: a resumed run continues as if that test had not run
     final = snapshot(_run_state(algo, next_eval))
     curve = record.data["curve"]
     if algo.iterations and (not curve or curve[-1]["env_steps"] < algo.meta_train_env_steps):
-        _evaluate(algo, record, {}, iter_time, segment_end=True)
+        _evaluate(algo, record, {}, iter_time, mark="segment_end")
     reached = algo.meta_train_env_steps >= args.max_env_steps
     record.save(final, algo.meta_train_env_steps, algo.iterations, complete=reached, stopped_by=stopped_by)
 
@@ -102,9 +106,27 @@ def _run_state(algo: MAMLTRPO | ProMP, next_eval: float) -> dict[str, Any]:
     return {"learner": algo.state_dict(), "next_eval": next_eval, "numpy_global": numpy_global_state()}
 
 
+def _probe_due(args: argparse.Namespace, record: RunRecord, algo: MAMLTRPO | ProMP) -> bool:
+    """Whether ``--probe-factor`` asks for a probe: the steps grew by it since the curve's last point."""
+    curve = record.data["curve"]
+    return bool(args.probe_factor and curve and algo.meta_train_env_steps >= curve[-1]["env_steps"] * args.probe_factor)
+
+
+def _probe(algo: MAMLTRPO | ProMP, record: RunRecord, iter_time: float) -> float:
+    """A meta-test off the schedule after which meta-training goes on as if it had not run: the learner and every
+    generator the test drew from are restored, so a probed run retraces the unprobed one step for step."""
+    before = snapshot({"learner": algo.state_dict(), "numpy_global": numpy_global_state()})
+    took = _evaluate(algo, record, {}, iter_time, mark="probe")
+    algo.load_state_dict(before["learner"])
+    set_numpy_global_state(before["numpy_global"])
+    return took
+
+
 def _evaluate(
-    algo: MAMLTRPO | ProMP, record: RunRecord, info: dict[str, float], iter_time: float, segment_end: bool = False
+    algo: MAMLTRPO | ProMP, record: RunRecord, info: dict[str, float], iter_time: float, mark: str | None = None
 ) -> float:
+    """Meta-test, add the point to the record (``mark``: ``"segment_end"`` or ``"probe"``, a test off the
+    schedule) and return the test's wall time."""
     start = time.time()
     test = algo.meta_test()
     point = {
@@ -116,8 +138,8 @@ def _evaluate(
         "wall_s": record.wall_s(),
         "iteration_s": round(iter_time, 2),
     }
-    if segment_end:
-        point["segment_end"] = True  # off the schedule: measured because this segment stopped here
+    if mark is not None:
+        point[mark] = True  # off the schedule: where this segment stopped, or a probe
     record.add(point)
     return time.time() - start
 
@@ -150,6 +172,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--first-eval", type=int, default=1, help="first meta-test after this many env steps")
     parser.add_argument("--eval-factor", type=float, default=1.4, help="meta-test when steps grow by this factor")
     parser.add_argument("--rl2-episodes-per-trial", type=int, default=2, help="RL2: episodes of one task a trial")
+    parser.add_argument(
+        "--probe-factor",
+        type=float,
+        help="MAML-TRPO / ProMP: also meta-test off the schedule whenever steps grew by this factor since the last "
+        "test, leaving the run's trajectory unchanged (to place a fall between two scheduled tests)",
+    )
     parser.add_argument("--checkpoint-minutes", type=float, default=10, help="checkpoint between meta-tests so often")
     parser.add_argument("--runs-dir", type=Path, default=RUNS_DIR)
     return parser.parse_args(argv)
@@ -157,6 +185,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
+    if args.probe_factor is not None and (args.method == "RL2" or args.probe_factor <= 1):
+        raise SystemExit(
+            f"--probe-factor {args.probe_factor} with --method {args.method}: probes are for MAML-TRPO and ProMP, "
+            "at a factor above 1 (e.g. 1.05); leave it out for RL2"
+        )
     torch.set_num_threads(1)
     # and one thread for numpy / scipy's BLAS (the baseline fits): two threads on a 2-core machine whose other core
     # runs a job made ProMP's HumanoidDir iterations ~4x slower (results/table3_notes.md, "The baseline fit ...")

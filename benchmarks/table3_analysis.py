@@ -49,13 +49,17 @@ PLATEAU_SPAN = 0.1  # the trend check's window: a tenth of the curve's log-step 
 PLATEAU_GRID = 201  # evenly spaced log steps the check averages over (20 per window)
 
 
-def load_runs(dirs: list[Path]) -> dict[str, dict[str, list[dict[str, Any]]]]:
-    """``{env_id: {method: [run, ...]}}`` from every run JSON with a non-empty curve (later dirs win per file)."""
+def load_runs(dirs: list[Path], probes: bool = False) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """``{env_id: {method: [run, ...]}}`` from every run JSON with a non-empty curve (later dirs win per file).
+
+    A curve keeps its probes (``table3.py --probe-factor``: meta-tests off the log schedule) only with ``probes``:
+    the report's asymptote is the mean of the schedule's last points, which probes would crowd."""
     by_name: dict[str, dict[str, Any]] = {}
     for d in dirs:
         for path in sorted(d.glob("*_seed*.json")):
             run = json.loads(path.read_text())
-            if run.get("curve"):
+            run["curve"] = [p for p in run.get("curve", []) if probes or not p.get("probe")]
+            if run["curve"]:
                 by_name[path.name] = run
     runs: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
     for run in by_name.values():

@@ -39,8 +39,16 @@ from sample_efficiency import machine
 from sb3_vib.persistence import atomic_write
 
 CHECKPOINT_FORMAT = 1
-# config keys that say how long this segment runs, not what the run is
-SEGMENT_KEYS = ("budget_minutes", "max_env_steps", "max_iterations", "checkpoint_minutes", "resume", "runs_dir")
+# config keys that say how long this segment runs and what it measures off the schedule, not what the run is
+SEGMENT_KEYS = (
+    "budget_minutes",
+    "max_env_steps",
+    "max_iterations",
+    "probe_factor",
+    "checkpoint_minutes",
+    "resume",
+    "runs_dir",
+)
 
 
 def run_name(env_id: str, method: str, seed: int) -> str:
@@ -76,8 +84,9 @@ def run_metadata(command: str | None = None) -> dict[str, Any]:
 
 
 def segment_settings(args: Any) -> dict[str, Any]:
-    """How long this segment may run: the values of :data:`SEGMENT_KEYS` but ``resume`` and ``runs_dir``."""
-    return {k: getattr(args, k) for k in ("budget_minutes", "max_env_steps", "max_iterations")}
+    """How long this segment may run and its probes: :data:`SEGMENT_KEYS` but the checkpoint period, ``resume``
+    and ``runs_dir``."""
+    return {k: getattr(args, k, None) for k in ("budget_minutes", "max_env_steps", "max_iterations", "probe_factor")}
 
 
 def numpy_global_state() -> list[Any]:

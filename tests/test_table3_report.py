@@ -368,3 +368,40 @@ def test_the_three_fillings_of_a_gap_bracket_the_reports_interpolated_reading():
     assert held["trend"] == "plateaued" and fallen["curve"][-1]["return"] == -90  # the caller's run is not edited
     with pytest.raises(SystemExit, match="--after 5 is no meta-test"):
         gap.gap_index(fallen["curve"], 5)
+
+
+def test_a_probed_reruns_tests_place_the_fall_only_where_it_retraced_the_run(tmp_path):
+    _report()
+    gap = importlib.import_module("table3_gap")
+    steps = [10**k for k in range(1, 9)]
+    fallen = _run("ProMP", steps, [-100, -70, -50, -42, -40, -40, -41, -90], seed=1)
+    fallen["segments"] = [{"env_steps_start": 0, "probe_factor": None}]
+    ours = _run("VIBMetaSAC", [100, 200, 400, 800], [-90, -60, -39, -38])
+    probes = [(2 * 10**6, -40), (2 * 10**7, -41), (3 * 10**7, -88)]  # held at 2e7, fallen at 3e7
+    probed = [{"probe": True, "env_steps": s, "return": r, "pre_update_return": -90.0} for s, r in probes]
+    rerun = {  # from the checkpoint at 1e6: the schedule's 1e7 measured again, and the probes
+        **fallen,
+        "curve": sorted([*fallen["curve"][:7], *probed], key=lambda p: p["env_steps"]),
+        "segments": [*fallen["segments"], {"env_steps_start": 10**6, "probe_factor": 1.5, "command": "c", "date": "d"}],
+    }
+    inside = gap.probes_in_gap(fallen, rerun, 6)
+    assert [p["env_steps"] for p in inside] == [2 * 10**7, 3 * 10**7]
+    runs = {"ProMP": [fallen], "VIBMetaSAC": [ours]}
+    at_once, _, held, measured = gap.readings(runs, "ProMP", 1, 6, inside)
+    assert measured["case"] == gap.MEASURED
+    assert at_once["asymptotic_return"] < measured["asymptotic_return"] < held["asymptotic_return"]
+    assert "| 30,000,000 | -88.0 | -90.0 |" in gap.markdown([measured], tuple(fallen["curve"][6:8]), "x", inside, rerun)
+
+    moved = {
+        **rerun,
+        "curve": [{**p, "return": p["return"] - 1} if p["env_steps"] == 10**7 else p for p in rerun["curve"]],
+    }
+    with pytest.raises(SystemExit, match=r"did not retrace the run: its scheduled tests at 10,000,000 \(-42.000\)"):
+        gap.probes_in_gap(fallen, moved, 6)
+    with pytest.raises(SystemExit, match="no probe between 100,000 and 1,000,000"):
+        gap.probes_in_gap(fallen, rerun, 4)
+
+    # the report keeps to the schedule: a run JSON's probes are dropped unless asked for
+    _write_runs(tmp_path / "runs", rerun)
+    assert len(gap.load_runs([tmp_path / "runs"])["X-v0"]["ProMP"][0]["curve"]) == 7
+    assert len(gap.load_runs([tmp_path / "runs"], probes=True)["X-v0"]["ProMP"][0]["curve"]) == 10

@@ -127,3 +127,22 @@ def test_rl2_resumes_its_model_counters_and_curve(tmp_path):
         assert counts[1] == pytest.approx(2 * counts[0], rel=0.05)
     with pytest.raises(SystemExit, match="bound RL2 by --max-env-steps"):
         table3.main(["--method", "RL2", *rl2, "--max-iterations", "3", "--resume"])
+
+
+def test_probes_meta_test_between_the_schedules_tests_and_leave_the_run_as_it_was(tmp_path):
+    _run(tmp_path / "plain", "ProMP", "--max-iterations", "5")
+    # probing a resumed segment, as a rerun from a checkpoint before a fall does
+    _run(tmp_path / "probed", "ProMP", "--max-iterations", "2")
+    _run(tmp_path / "probed", "ProMP", "--max-iterations", "5", "--resume", "--probe-factor", "1.01")
+    plain, plain_saved = _outputs(tmp_path / "plain", "ProMP")
+    probed, probed_saved = _outputs(tmp_path / "probed", "ProMP")
+
+    for name, tensor in plain_saved["state"]["learner"]["policy"].items():
+        assert torch.equal(tensor, probed_saved["state"]["learner"]["policy"][name]), name
+    # iteration 4's test is the schedule's; the probe at 5 stands for the segment's end (plain's test there)
+    assert [p["iterations"] for p in probed["curve"] if p.get("probe")] == [3, 5]
+    tests = [(p["iterations"], p["env_steps"], p["return"]) for p in probed["curve"] if p["iterations"] != 3]
+    assert tests == [(p["iterations"], p["env_steps"], p["return"]) for p in plain["curve"]]
+    assert [s["probe_factor"] for s in probed["segments"]] == [None, 1.01]
+    with pytest.raises(SystemExit, match="probes are for MAML-TRPO and ProMP, at a factor above 1"):
+        _run(tmp_path / "probed", "ProMP", "--max-iterations", "6", "--resume", "--probe-factor", "0.9")
