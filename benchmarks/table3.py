@@ -63,8 +63,7 @@ def run_meta_pg(args: argparse.Namespace, record: RunRecord, state: dict[str, An
     algo = make_baseline(args)
     next_eval = args.first_eval
     if state is not None:
-        algo.load_state_dict(state["learner"])
-        set_numpy_global_state(state["numpy_global"])
+        _restore(algo, state)
         next_eval = state["next_eval"]
     record.start_segment(algo.meta_train_env_steps, algo.iterations, segment_settings(args))
     iter_time, eval_time = 0.0, 0.0
@@ -80,7 +79,7 @@ def run_meta_pg(args: argparse.Namespace, record: RunRecord, state: dict[str, An
             next_eval = max(next_eval * args.eval_factor, algo.meta_train_env_steps + 1)
             record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
         elif _probe_due(args, record, algo):
-            eval_time = _probe(algo, record, iter_time)
+            eval_time = _probe(algo, record, iter_time, next_eval)
             record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
         elif time.time() - record.saved_at > 60 * args.checkpoint_minutes:  # meta-tests grow far apart
             record.save(_run_state(algo, next_eval), algo.meta_train_env_steps, algo.iterations)
@@ -106,19 +105,24 @@ def _run_state(algo: MAMLTRPO | ProMP, next_eval: float) -> dict[str, Any]:
     return {"learner": algo.state_dict(), "next_eval": next_eval, "numpy_global": numpy_global_state()}
 
 
+def _restore(algo: MAMLTRPO | ProMP, state: dict[str, Any]) -> None:
+    """Put the learner and numpy's global generator back where :func:`_run_state` found them."""
+    algo.load_state_dict(state["learner"])
+    set_numpy_global_state(state["numpy_global"])
+
+
 def _probe_due(args: argparse.Namespace, record: RunRecord, algo: MAMLTRPO | ProMP) -> bool:
     """Whether ``--probe-factor`` asks for a probe: the steps grew by it since the curve's last point."""
     curve = record.data["curve"]
     return bool(args.probe_factor and curve and algo.meta_train_env_steps >= curve[-1]["env_steps"] * args.probe_factor)
 
 
-def _probe(algo: MAMLTRPO | ProMP, record: RunRecord, iter_time: float) -> float:
+def _probe(algo: MAMLTRPO | ProMP, record: RunRecord, iter_time: float, next_eval: float) -> float:
     """A meta-test off the schedule after which meta-training goes on as if it had not run: the learner and every
     generator the test drew from are restored, so a probed run retraces the unprobed one step for step."""
-    before = snapshot({"learner": algo.state_dict(), "numpy_global": numpy_global_state()})
+    before = snapshot(_run_state(algo, next_eval))
     took = _evaluate(algo, record, {}, iter_time, mark="probe")
-    algo.load_state_dict(before["learner"])
-    set_numpy_global_state(before["numpy_global"])
+    _restore(algo, before)
     return took
 
 

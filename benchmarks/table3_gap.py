@@ -34,6 +34,11 @@ def seed_run(env_runs: dict[str, list[dict[str, Any]]], method: str, seed: int) 
     return next((r for r in env_runs.get(method, []) if r["seed"] == seed), None)
 
 
+def probing_segment(rerun: dict[str, Any]) -> dict[str, Any] | None:
+    """The rerun's first segment run with ``--probe-factor`` (where its own measurements begin)."""
+    return next((s for s in rerun["segments"] if s.get("probe_factor")), None)
+
+
 def gap_index(curve: list[dict[str, Any]], after: int | None) -> int:
     """The index of the earlier test of the gap: the point at ``after`` env steps, else the one before the largest
     fall between consecutive tests."""
@@ -55,8 +60,8 @@ def probes_in_gap(run: dict[str, Any], rerun: dict[str, Any], i: int) -> list[di
         probe inside the gap
     """
     ours = {p["env_steps"]: p["return"] for p in run["curve"] if not p.get("probe")}
-    probed = [s for s in rerun["segments"] if s.get("probe_factor")]
-    start = probed[0]["env_steps_start"] if probed else float("inf")
+    probing = probing_segment(rerun)
+    start = probing["env_steps_start"] if probing else math.inf
     again = [p for p in rerun["curve"] if p["env_steps"] > start and not (p.get("probe") or p.get("segment_end"))]
     retraced = [p for p in again if p["env_steps"] in ours]
     differ = [p for p in again if abs(ours.get(p["env_steps"], math.inf) - p["return"]) > SAME_RETURN]
@@ -133,7 +138,8 @@ def markdown(
         "",
     ]
     if probes and rerun:
-        segment = next(s for s in rerun["segments"] if s.get("probe_factor"))
+        segment = probing_segment(rerun)
+        assert segment is not None, "probes_in_gap found the rerun's own tests after its probing segment's start"
         lines += [
             f"The rerun's probes in the gap (`{segment['command']}`, {segment['date'][:10]}; its scheduled tests"
             " gave the run's own returns):",

@@ -86,7 +86,7 @@ def run_metadata(command: str | None = None) -> dict[str, Any]:
 def segment_settings(args: Any) -> dict[str, Any]:
     """How long this segment may run and its probes: :data:`SEGMENT_KEYS` but the checkpoint period, ``resume``
     and ``runs_dir``."""
-    return {k: getattr(args, k, None) for k in ("budget_minutes", "max_env_steps", "max_iterations", "probe_factor")}
+    return {k: getattr(args, k) for k in ("budget_minutes", "max_env_steps", "max_iterations", "probe_factor")}
 
 
 def numpy_global_state() -> list[Any]:
