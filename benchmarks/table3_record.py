@@ -39,16 +39,10 @@ from sample_efficiency import machine
 from sb3_vib.persistence import atomic_write
 
 CHECKPOINT_FORMAT = 1
-# config keys that say how long this segment runs and what it measures off the schedule, not what the run is
-SEGMENT_KEYS = (
-    "budget_minutes",
-    "max_env_steps",
-    "max_iterations",
-    "probe_factor",
-    "checkpoint_minutes",
-    "resume",
-    "runs_dir",
-)
+# config keys that say how long this segment runs and what it measures off the schedule, not what the run is:
+# those each segment records (:func:`segment_settings`), then those it does not
+SEGMENT_SETTINGS = ("budget_minutes", "max_env_steps", "max_iterations", "probe_factor")
+SEGMENT_KEYS = (*SEGMENT_SETTINGS, "checkpoint_minutes", "resume", "runs_dir")
 
 
 def run_name(env_id: str, method: str, seed: int) -> str:
@@ -84,9 +78,9 @@ def run_metadata(command: str | None = None) -> dict[str, Any]:
 
 
 def segment_settings(args: Any) -> dict[str, Any]:
-    """How long this segment may run and its probes: :data:`SEGMENT_KEYS` but the checkpoint period, ``resume``
-    and ``runs_dir``."""
-    return {k: getattr(args, k) for k in ("budget_minutes", "max_env_steps", "max_iterations", "probe_factor")}
+    """How long this segment may run and its probes: :data:`SEGMENT_SETTINGS`, the :data:`SEGMENT_KEYS` a segment
+    records (not the checkpoint period, ``resume`` or ``runs_dir``)."""
+    return {k: getattr(args, k) for k in SEGMENT_SETTINGS}
 
 
 def numpy_global_state() -> list[Any]:
