@@ -220,19 +220,41 @@ def test_the_target_is_judged_on_three_seeds_only(monkeypatch):
     assert "protocol: not judged yet (2 of 3 seeds at 80000; the mean so far: not reached" in verdict(runs)
 
 
-def test_against_pearl_reads_the_seed_mean_at_each_anchor_in_log_steps_and_says_where_it_is_not_reached():
-    report = _benchmark("pearl_curve_report")
+def _pearl_logs(root, seeds):
+    """PEARL-format logs (rlkit's progress.csv) of every PEARL task: {seed: [(env steps, return), ...]}."""
+    for task in _benchmark("pearl_logs").PEARL_TASKS.values():
+        for seed, rows in seeds.items():
+            (root / task / seed).mkdir(parents=True)
+            lines = ["Epoch,Number of env steps total,AverageReturn_all_test_tasks"]
+            lines += [f"{i},{steps},{value}" for i, (steps, value) in enumerate(rows)]
+            (root / task / seed / "progress.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_against_pearl_sets_pearls_logged_seed_mean_beside_ours_in_log_steps_and_says_where_not_reached(
+    tmp_path, monkeypatch
+):
+    logs, report = _benchmark("pearl_logs"), _benchmark("pearl_curve_report")
+    seed0 = [(0, 0.0), (400_000, 100.0), (600_000, 300.0), (1_200_000, 500.0)]
+    _pearl_logs(tmp_path / "logs", {"0": seed0, "1": [(0, 0.0), (500_000, 100.0), (800_000, 400.0)]})
+    logs.main(["--logs", str(tmp_path / "logs"), "--out", str(tmp_path / "pearl_logs.json")])
+    written = json.loads((tmp_path / "pearl_logs.json").read_text())["families"]["Walker2dParams-v0"]["at"]
+    assert written["500000"]["per_seed"] == {"0": 200.0, "1": 100.0}  # linear between the logged rows
+    assert written["1000000"]["per_seed"] == {"0": pytest.approx(300 + 200 * 4 / 6), "1": None}  # past seed 1's log
+    monkeypatch.setattr(report, "PEARL_LOGS", tmp_path / "pearl_logs.json")
     steps = np.array([250_000, 1_000_000, 2_000_000])
     pearl = np.array([[100.0, 300.0, 400.0], [200.0, 500.0, np.nan]])  # seed 1 stopped at 1M
     assert report.mean_at(steps, pearl, 500_000) == pytest.approx(150 + 0.5 * (400 - 150))  # halfway in log steps
     assert report.mean_at(steps, pearl, 2_000_000) is None
     record = report.against_pearl("Walker2dParams-v0", steps, pearl)
     rows = {r["env_steps"]: r for r in record["at_anchors"]}
-    assert rows[1_000_000] == {"env_steps": 1_000_000, "pearl": 704.9, "ours": 400.0, "gap": pytest.approx(-304.9)}
-    assert rows[500_000]["pearl"] is None and rows[500_000]["gap"] is None  # ours only: PEARL's log has no 500k
+    assert rows[1_000_000] == {"env_steps": 1_000_000, "pearl": 433.3, "ours": 400.0, "gap": pytest.approx(-33.3)}
+    assert rows[500_000] == {"env_steps": 500_000, "pearl": 150.0, "ours": 275.0, "gap": pytest.approx(125.0)}
     assert record["last"] == {"env_steps": 1_000_000, "ours": 400.0} and record["pearl_task"] == "walker-rand-params"
-    assert report.against_pearl("HumanoidDir-v0", steps, pearl) is None
-    assert "| 1,000,000 | 704.9 | 400.0 | -304.9 |" in report.against_pearl_lines(record)
+    assert report.against_pearl("Walker2dVel-v0", steps, pearl) is None  # PEARL has no such task
+    assert "| 1,000,000 | 433.3 | 400.0 | -33.3 |" in report.against_pearl_lines(record)
+    with pytest.raises(ValueError, match="no column"):
+        (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+        logs.read_progress(tmp_path / "bad.csv")
 
 
 def test_velocity_tracking_records_each_test_tasks_velocities_against_its_target(tmp_path):

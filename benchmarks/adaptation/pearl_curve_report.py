@@ -29,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: common puts its folders on the path
 import common
 from meta_configs import TEST_TASKS
+from pearl_logs import PEARL_TASKS, anchors
 from summary import update_summary
 from table3_analysis import value_at
 
@@ -36,19 +37,7 @@ from sb3_vib.plotting import curve_figure, plot_band, save_curve_figure
 
 RESULTS = common.RESULTS
 DEFAULT_RUNS = RESULTS / "table3_runs"  # the default config's seeds, which Table 3 also reads
-# PEARL's return (AverageReturn_all_test_tasks, PEARL's protocol) at (env steps, return), read off the training logs
-# of a public PEARL reimplementation on the PEARL task that each family reproduces, as the project's review of
-# 2026-12-22 (issue 48) quotes them; the log files are not in this repository.
-PEARL_ANCHORS = {
-    "HalfCheetahVel-v0": [(500_000, -41.9), (780_000, -37.3)],
-    "AntFwdBack-v0": [(1_000_000, 885.7)],
-    "Walker2dParams-v0": [(1_000_000, 704.9)],
-}
-PEARL_TASKS = {
-    "HalfCheetahVel-v0": "cheetah-vel",
-    "AntFwdBack-v0": "ant-dir",
-    "Walker2dParams-v0": "walker-rand-params",
-}
+PEARL_LOGS = RESULTS / "pearl_logs.json"  # PEARL's own logs at 500k and 1M env steps (pearl_logs.py writes it)
 COMPARED_AT = 500_000  # VIBMetaSAC's return at this many env steps stands beside PEARL's too
 TARGETS = {"HalfCheetahVel-v0": (500_000, -45.0), "Walker2dParams-v0": (1_000_000, 600.0)}
 TARGET_SEEDS = 3
@@ -90,14 +79,14 @@ def mean_at(steps: np.ndarray, values: np.ndarray, at: int) -> float | None:
 
 
 def against_pearl(env_id: str, steps: np.ndarray, pearl: np.ndarray) -> dict[str, Any] | None:
-    """VIBMetaSAC's PEARL-protocol return beside the PEARL reimplementation's at each of its anchors, and at
-    VIBMetaSAC's last step (every seed's last shared evaluation); None for a family without a PEARL curve."""
-    anchors = PEARL_ANCHORS.get(env_id)
-    if anchors is None:
+    """VIBMetaSAC's PEARL-protocol return beside PEARL's own (its published logs' seed mean, ``PEARL_LOGS``) at
+    each step those give, and at VIBMetaSAC's last step (every seed's last shared evaluation); None for a family
+    without a PEARL task."""
+    pearl_at = dict(anchors(env_id, PEARL_LOGS))
+    if not pearl_at:
         return None
     n_seeds, last_step, last_return = headline(steps, pearl)
     rows = []
-    pearl_at = dict(anchors)
     for at in sorted({*pearl_at, COMPARED_AT}):  # the issue's 500k, and every anchor
         theirs = pearl_at.get(at)
         ours = mean_at(steps, pearl, at)
@@ -105,6 +94,7 @@ def against_pearl(env_id: str, steps: np.ndarray, pearl: np.ndarray) -> dict[str
         rows.append({"env_steps": at, "pearl": theirs, "ours": ours, "gap": gap})
     return {
         "pearl_task": PEARL_TASKS[env_id],
+        "pearl_source": f"{PEARL_LOGS.name} (PEARL's published training logs, seed mean)",
         "seeds": n_seeds,
         "at_anchors": rows,
         "last": {"env_steps": last_step, "ours": last_return},
@@ -114,8 +104,8 @@ def against_pearl(env_id: str, steps: np.ndarray, pearl: np.ndarray) -> dict[str
 def against_pearl_lines(record: dict[str, Any]) -> list[str]:
     """The markdown of :func:`against_pearl`."""
     lines = [
-        f"Against PEARL ({record['pearl_task']}, a public reimplementation's logs; mean of {record['seeds']} "
-        "seed(s), PEARL's protocol):",
+        f"Against PEARL ({record['pearl_task']}: the seed mean of PEARL's published training logs, "
+        f"`pearl_logs.json`; VIBMetaSAC: mean of {record['seeds']} seed(s); both PEARL's protocol):",
         "",
         "| env steps | PEARL | VIBMetaSAC | gap (ours - PEARL) |",
         "|---:|---:|---:|---:|",
@@ -143,9 +133,9 @@ def plot(env_id: str, steps: np.ndarray, curves: dict[str, np.ndarray], path: Pa
     for (label, values), color in zip(curves.items(), ("tab:blue", "tab:orange"), strict=False):
         mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
         plot_band(ax, steps, mean, std, color, f"{label} (mean of up to {len(values)} seeds)", marker="o", markersize=3)
-    anchors = PEARL_ANCHORS.get(env_id, [])
-    if anchors:
-        ax.scatter(*zip(*anchors, strict=True), color="black", marker="*", s=80, label="PEARL (reimplementation logs)")
+    pearl_points = anchors(env_id, PEARL_LOGS)
+    if pearl_points:
+        ax.scatter(*zip(*pearl_points, strict=True), color="black", marker="*", s=80, label="PEARL (published logs)")
     if env_id in TARGETS:
         ax.axhline(TARGETS[env_id][1], color="gray", linestyle=":", label=f"target {TARGETS[env_id][1]}")
     save_curve_figure(fig, ax, path, f"VIBMetaSAC on {env_id} (mean ± 1 std over seeds)", "return on the test tasks")
@@ -226,7 +216,7 @@ def markdown(
             f"Target: mean over {TARGET_SEEDS} seeds >= {target} at <= {at:,} env steps with PEARL's "
             f"protocol: {verdict} "
             f"({len(runs)} seed(s), {sum(r['complete'] for r in runs)} of them run to the full budget). PEARL's "
-            "reimplementation logs: " + ", ".join(f"{v} at {s}" for s, v in PEARL_ANCHORS.get(env_id, [])),
+            "published logs: " + ", ".join(f"{v} at {s:,}" for s, v in anchors(env_id, PEARL_LOGS)),
         ]
     return "\n".join(lines) + "\n"
 

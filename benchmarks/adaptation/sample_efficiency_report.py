@@ -263,6 +263,8 @@ def markdown(state: dict[str, Any]) -> str:
             "|---|---:|---:|---|---|",
         ]
         for protocol, label in PROTOCOLS.items():
+            if not _results(state, protocol):
+                continue  # a protocol these runs did not meta-test with
             for k in range(1, episodes):
                 for lr in sac_learning_rates(state):
                     per_task = _ratio_summary(efficiency_rows(state, protocol, k, lr))
