@@ -10,7 +10,8 @@ a return can look good while the walker ignores the target. This meta-tests the 
 ``x_velocity`` recorded, and writes per task the target, the mean velocity and the mean ``|v_x - v*|`` of the first
 (prior) and the last (posterior) episode, and over tasks the slope and correlation of the posterior episode's mean
 velocity on the target: a posterior that tells the targets apart gives a slope near 1; one that does not, near 0.
-Writes ``benchmarks/results/velocity_tracking_<family>.md`` (and ``.json``).
+Writes ``benchmarks/results/velocity_tracking_<family><tag>.md`` (and ``.json``; ``--tag _lr3e-4`` tells several
+models of one family apart).
 """
 
 from __future__ import annotations
@@ -125,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--exploration-episodes", type=int, default=2, help="2: PEARL's protocol, 1: Algorithm 2")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=common.RESULTS)
+    parser.add_argument("--tag", default="", help="suffix of the file names (one model of several per family)")
     args = parser.parse_args(argv)
     model = VIBMetaSAC.load(args.model, device="cpu")
     env_id = args.env or getattr(model, "env_id", None)  # a model that records its family needs no --env
@@ -132,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--env {env_id!r}: give a target-velocity family, e.g. Walker2dVel-v0 or HalfCheetahVel-v0")
     data = track(model, env_id, args.episodes, args.exploration_episodes, args.seed)
     meta = run_metadata(" ".join(["python", "benchmarks/adaptation/velocity_tracking.py", *(argv or sys.argv[1:])]))
-    stem = args.out / f"velocity_tracking_{env_id.removesuffix('-v0')}"
+    stem = args.out / f"velocity_tracking_{env_id.removesuffix('-v0')}{args.tag}"
     stem.with_suffix(".json").write_text(json.dumps({**meta, "env_id": env_id, "model": str(args.model), **data}))
     text = markdown(env_id, args.model, data, meta)
     stem.with_suffix(".md").write_text(text)
