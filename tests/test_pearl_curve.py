@@ -144,6 +144,16 @@ def test_variant_report_pairs_the_default_configs_seeds_at_shared_steps():
     assert not any(line.startswith("| 120000 |") for line in lines)
 
 
+def test_a_variants_report_keeps_its_whole_name():
+    report = _benchmark("pearl_curve_report")
+    md, png = report.report_paths("Walker2dVel-v0", "w2v_lr3e-4_u0.4")
+    assert (md.name, png.name) == (
+        "pearl_curve_Walker2dVel_w2v_lr3e-4_u0.4.md",
+        "pearl_curve_Walker2dVel_w2v_lr3e-4_u0.4.png",
+    )
+    assert report.report_paths("Walker2dVel-v0")[0].name == "pearl_curve_Walker2dVel.md"
+
+
 @pytest.mark.slow
 def test_a_run_in_segments_continues_from_its_checkpoints_as_the_uninterrupted_run(tmp_path):
     """A budget stop (here at the first iteration boundary), a segment that ends at its env steps and one that

@@ -262,6 +262,13 @@ def comparison(runs: list[dict[str, Any]], base_runs: list[dict[str, Any]]) -> l
     return lines
 
 
+def report_paths(env_id: str, variant: str = "") -> tuple[Path, Path]:
+    """(markdown, plot) of a family's report, or of a config variant's (whose folder name may hold a "." as in
+    ``w2v_lr3e-4_u0.4``: the suffix is appended, not substituted)."""
+    name = f"pearl_curve_{env_id.split('-v')[0]}{'_' + variant if variant else ''}"
+    return RESULTS / f"{name}.md", RESULTS / f"{name}.png"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="HalfCheetahVel-v0")
@@ -273,13 +280,13 @@ def main() -> None:
     steps, pearl = seed_curves(runs, "return")
     _, a2 = seed_curves(runs, "algorithm2_return")
     variant = args.runs_dir.name if args.runs_dir.resolve() != DEFAULT_RUNS else ""
-    stem = RESULTS / f"pearl_curve_{args.env.split('-v')[0]}{'_' + variant if variant else ''}"
-    plot(args.env, steps, {"PEARL protocol": pearl, "Algorithm 2": a2}, stem.with_suffix(".png"))
+    md, png = report_paths(args.env, variant)
+    plot(args.env, steps, {"PEARL protocol": pearl, "Algorithm 2": a2}, png)
     text = markdown(args.env, runs, steps, pearl, a2, variant)
     base_runs = load_runs(args.env) if variant else []
     if base_runs:
         text += "\n" + "\n".join(comparison(runs, base_runs)) + "\n"
-    stem.with_suffix(".md").write_text(text)
+    md.write_text(text)
     print(text)
     if variant:  # the headline (summary.json) is the default config's
         return

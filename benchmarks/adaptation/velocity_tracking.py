@@ -134,10 +134,10 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--env {env_id!r}: give a target-velocity family, e.g. Walker2dVel-v0 or HalfCheetahVel-v0")
     data = track(model, env_id, args.episodes, args.exploration_episodes, args.seed)
     meta = run_metadata(" ".join(["python", "benchmarks/adaptation/velocity_tracking.py", *(argv or sys.argv[1:])]))
-    stem = args.out / f"velocity_tracking_{env_id.removesuffix('-v0')}{args.tag}"
-    stem.with_suffix(".json").write_text(json.dumps({**meta, "env_id": env_id, "model": str(args.model), **data}))
+    stem = f"velocity_tracking_{env_id.removesuffix('-v0')}{args.tag}"  # a tag may hold "."
+    (args.out / f"{stem}.json").write_text(json.dumps({**meta, "env_id": env_id, "model": str(args.model), **data}))
     text = markdown(env_id, args.model, data, meta)
-    stem.with_suffix(".md").write_text(text)
+    (args.out / f"{stem}.md").write_text(text)
     print(text)
 
 
