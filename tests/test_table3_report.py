@@ -383,6 +383,24 @@ def test_the_report_keeps_to_the_schedule_and_drops_probes_unless_asked(tmp_path
     assert len(analysis.load_runs([tmp_path / "runs"], probes=True)["X-v0"]["ProMP"][0]["curve"]) == 9
 
 
+def test_a_run_whose_segment_is_still_running_is_left_out_until_the_segment_ends(tmp_path):
+    """A seed half-way through its segment would cut the mean over seeds short at its last meta-test."""
+    analysis = benchmark_module("table3_analysis")
+    closed = _run("ProMP", [10, 100], [-100.0, -50.0])
+    closed["segments"] = [{"stopped_by": "budget"}, {"stopped_by": "plateaued"}]
+    running = _run("MAML-TRPO", [10], [-100.0])
+    running["segments"] = [{"stopped_by": "budget"}, {"stopped_by": None}]  # what table3.py writes while it runs
+    older = _run("RL2", [10], [-90.0])  # a run from before segments were recorded
+    _write_runs(tmp_path / "runs", closed, running, older)
+    left_out: list[str] = []
+    runs = analysis.load_runs([tmp_path / "runs"], left_out=left_out)
+    assert sorted(runs["X-v0"]) == ["ProMP", "RL2"] and left_out == ["X_MAML-TRPO_seed0.json"]
+    running["segments"][-1]["stopped_by"] = "budget"  # the segment ends: the run joins
+    (tmp_path / "runs" / "X_MAML-TRPO_seed0.json").write_text(json.dumps({**running, "env_id": "X-v0"}))
+    assert "MAML-TRPO" in analysis.load_runs([tmp_path / "runs"])["X-v0"]
+    assert analysis.in_progress({"segments": [{}]}) and not analysis.in_progress({})  # pearl_curve.py: key absent
+
+
 def test_segment_end_meta_tests_stay_out_of_the_asymptote_window_but_on_the_curve():
     """Three segment ends at a dip near the run's end would make up the whole 2-point window; the asymptote reads
     the schedule's last points (-40), the plotted curve keeps every meta-test."""

@@ -54,8 +54,19 @@ PLATEAU_SPAN = 0.1  # the trend check's window: a tenth of the curve's log-step 
 PLATEAU_GRID = 201  # evenly spaced log steps the check averages over (20 per window)
 
 
-def load_runs(dirs: list[Path], probes: bool = False) -> dict[str, dict[str, list[dict[str, Any]]]]:
-    """``{env_id: {method: [run, ...]}}`` from every run JSON with a non-empty curve (later dirs win per file).
+def in_progress(run: dict[str, Any]) -> bool:
+    """Whether a run's last segment is still running (or was killed before it closed): it has not written what
+    stopped it. Such a run joins the report when its segment ends, so that a seed half-way through a segment does
+    not cut the mean over seeds short."""
+    segments = run.get("segments") or []
+    return bool(segments) and segments[-1].get("stopped_by") is None
+
+
+def load_runs(
+    dirs: list[Path], probes: bool = False, left_out: list[str] | None = None
+) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """``{env_id: {method: [run, ...]}}`` from every run JSON with a non-empty curve (later dirs win per file), less
+    the runs :func:`in_progress` (their file names appended to ``left_out`` where given).
 
     A curve keeps its probes (``table3.py --probe-factor``: meta-tests off the log schedule) only with ``probes``:
     the report's asymptote is the mean of the schedule's last points, which probes would crowd."""
@@ -64,7 +75,11 @@ def load_runs(dirs: list[Path], probes: bool = False) -> dict[str, dict[str, lis
         for path in sorted(d.glob("*_seed*.json")):
             run = json.loads(path.read_text())
             run["curve"] = [p for p in run.get("curve", []) if probes or not p.get("probe")]
-            if run["curve"]:
+            if run["curve"] and in_progress(run):
+                by_name.pop(path.name, None)
+                if left_out is not None:
+                    left_out.append(path.name)
+            elif run["curve"]:
                 by_name[path.name] = run
     runs: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
     for run in by_name.values():

@@ -479,7 +479,8 @@ def main() -> None:
     args = parser.parse_args()
     command = "python " + " ".join(sys.argv)
     readme = None if args.readme is None else readme_parts(args.readme)  # checked before any output is written
-    runs = load_runs(args.runs_dir)
+    left_out: list[str] = []
+    runs = load_runs(args.runs_dir, left_out=left_out)
     families = {env_id: family_results(env_runs) for env_id, env_runs in runs.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     for env_id, family in families.items():
@@ -488,6 +489,8 @@ def main() -> None:
     for name in PAPER_FIGURES:
         plot_paper_figure(name, families, args.out / f"{name}.png")
     text = markdown(runs, families, command)
+    if left_out:
+        text += f"\nLeft out, a segment still running (it joins when the segment ends): {', '.join(left_out)}.\n"
     for paper in (p for runs_of in load_runs([args.paper_batch_dir]).values() for ps in runs_of.values() for p in ps):
         same = [r for r in runs.get(paper["env_id"], {}).get(paper["method"], []) if r["seed"] == paper["seed"]]
         if same:
