@@ -13,6 +13,10 @@ import pytest
 from tests.benchmark_import import benchmark_module
 
 
+def _readme():
+    return benchmark_module("table3_readme")
+
+
 def _report():
     return benchmark_module("table3_report")
 
@@ -72,13 +76,13 @@ def test_report_ratio_is_baseline_steps_to_its_asymptote_over_ours_to_the_same_r
     low = _run("ProMP", steps, [-200, -180, -160, -150, -150, -150, -150, -150, -150, -150])  # below ours at once
     ratio = report.family_results({"ProMP": [low], "VIBMetaSAC": [ours]})["ratios"]["ProMP"]
     assert ratio["vib_steps"] == 100 and ratio["lower_bound"] and ratio["at_first_meta_test"]  # a starting level
-    assert report._ratio_cell(ratio) == ">= 100.0 (at VIBMetaSAC's first meta-test)"
+    assert _readme().ratio_cell(ratio) == ">= 100.0 (at VIBMetaSAC's first meta-test)"
     flat = _run("RL2", steps, [-150, -160, -140, -150, -155, -150, -160, -145, -150, -152])  # noise, no rise
     unlearned = report.family_results({"RL2": [flat], "VIBMetaSAC": [ours]})
     assert not unlearned["methods"]["RL2"]["learned"] and unlearned["methods"]["RL2"]["steps_to_asymptote"] == 10
     ratio = unlearned["ratios"]["RL2"]
     assert ratio["ratio"] is None and ratio["vib_steps"] == 100  # not 10 / 100: where noise touches a flat curve
-    assert report._ratio_cell(ratio) == "none: the baseline is not above its first meta-test yet"
+    assert _readme().ratio_cell(ratio) == "none: the baseline is not above its first meta-test yet"
 
     summary = tmp_path / "summary.json"
     summary.write_text('{"X-v0": {"VIBMetaSAC": {"kept": 1}, "times_vs_ProMP": 3}, "Y-v0": {"kept": 2}}')
@@ -137,9 +141,9 @@ def test_a_curve_that_fell_in_its_last_tenth_is_neither_plateaued_nor_given_a_ra
     ratio = family["ratios"]["ProMP"]
     assert ratio["ratio"] is None and ratio["baseline_fell"] and ratio["vib_steps"] == round(100 * 2**0.75)
     cell = "none: the baseline fell in its last tenth (its last points are no asymptote)"
-    assert report._ratio_cell(ratio) == cell
-    assert report.ratio_kind(ratio) == "none"
-    assert "| -67.5 asymptote (fell in its last tenth) |" in report.readme_table({"X-v0": family})
+    assert _readme().ratio_cell(ratio) == cell
+    assert _readme().ratio_kind(ratio) == "none"
+    assert "| -67.5 asymptote (fell in its last tenth) |" in _readme().readme_table({"X-v0": family})
     summary = tmp_path / "summary.json"
     summary.write_text('{"X-v0": {"times_vs_ProMP": 46.8, "times_lower_bound": true}}')
     report.merge_summary(summary, "X-v0", family)
@@ -155,7 +159,7 @@ def test_a_curve_that_fell_in_its_last_tenth_is_neither_plateaued_nor_given_a_ra
     fallen = _run("VIBMetaSAC", [100, 200, 400, 800, 1600, 3200], [-90, -60, -40, -39, -60, -65])
     family = report.family_results({"MAML-TRPO": [rising], "VIBMetaSAC": [fallen]})
     assert family["methods"]["VIBMetaSAC"]["trend"] == "fell"
-    assert report._ratio_cell(family["ratios"]["MAML-TRPO"]) == (
+    assert _readme().ratio_cell(family["ratios"]["MAML-TRPO"]) == (
         "VIBMetaSAC does not reach it: its curve fell in its last tenth"
     )
 
@@ -176,12 +180,12 @@ def test_a_missing_ratio_says_whether_vibmetasacs_curve_has_plateaued_below_the_
         assert family["methods"]["VIBMetaSAC"]["plateaued"] is plateaued
         ratio = family["ratios"]["MAML-TRPO"]
         assert ratio["ratio"] is None and (ratio["vib_trend"] == "plateaued") is plateaued
-        assert report._ratio_cell(ratio) == cell
+        assert _readme().ratio_cell(ratio) == cell
         last = ours["curve"][-1]["return"]
-        assert f"| {last:.1f} at its last meta-test (PEARL protocol; {reading}) |" in report.readme_table(
+        assert f"| {last:.1f} at its last meta-test (PEARL protocol; {reading}) |" in _readme().readme_table(
             {"X-v0": family}
         )
-        assert f"No ratio: X MAML-TRPO ({cell})." in report.ratio_kinds({"X-v0": family})
+        assert f"No ratio: X MAML-TRPO ({cell})." in _readme().ratio_kinds({"X-v0": family})
     check = report.family_results({"VIBMetaSAC": [climbing]})["methods"]["VIBMetaSAC"]["plateau_check"]
     assert check["last_tenth"] - check["tenth_before"] > check["tolerance"] == pytest.approx(0.05 * 60.5)
 
@@ -290,17 +294,17 @@ def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, mo
     runs_dir, out = tmp_path / "runs", tmp_path / "out"
     _write_runs(runs_dir, *_plateau_and_ours())
     readme = tmp_path / "README.md"
-    readme.write_text(f"intro\n{report.README_BEGIN}\n| stale | table |\n{report.README_END}\nafter\n")
+    readme.write_text(f"intro\n{_readme().README_BEGIN}\n| stale | table |\n{_readme().README_END}\nafter\n")
     argv = ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out), "--readme", str(readme)]
     monkeypatch.setattr(sys, "argv", argv)
     report.main()
     text = readme.read_text()
-    assert text.startswith(f"intro\n{report.README_BEGIN}\n| family |")
-    assert text.endswith(f"{report.README_END}\nafter\n")
+    assert text.startswith(f"intro\n{_readme().README_BEGIN}\n| family |")
+    assert text.endswith(f"{_readme().README_END}\nafter\n")
     assert "stale" not in text
     assert "| X-v0 | ProMP | 1 | 1.00M | -40.0 asymptote (plateaued) | 25.8 |  |" in text  # 1e4 / 387, as table3.md
     assert "| X-v0 | VIBMetaSAC | 1 | 0.00M | -38.0 at its last meta-test (PEARL protocol; plateaued) |  |  |" in text
-    assert f"\n\nExact ratios (the baseline plateaued): X ProMP (25.8).\n\n{report.README_END}" in text
+    assert f"\n\nExact ratios (the baseline plateaued): X ProMP (25.8).\n\n{_readme().README_END}" in text
     report.main()
     assert readme.read_text() == text  # rewriting it changes nothing
 
@@ -312,7 +316,6 @@ def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, mo
 
 
 def test_ratio_kinds_group_exact_learned_first_and_missing_ratios():
-    report = _report()
 
     def ratio(value, lower=False, first=False, learned=True):
         return {"ratio": value, "lower_bound": lower, "at_first_meta_test": first, "baseline_learned": learned}
@@ -323,8 +326,8 @@ def test_ratio_kinds_group_exact_learned_first_and_missing_ratios():
         "RL2": ratio(None, learned=False),
         "ProMP-first": ratio(7.9, lower=True, first=True),
     }
-    assert [report.ratio_kind(r) for r in records.values()] == ["exact", "learned", "none", "first"]
-    text = report.ratio_kinds({"X-v0": {"ratios": records}})
+    assert [_readme().ratio_kind(r) for r in records.values()] == ["exact", "learned", "none", "first"]
+    text = _readme().ratio_kinds({"X-v0": {"ratios": records}})
     assert text.startswith("Exact ratios (the baseline plateaued): X MAML-TRPO (25.0). Lower bounds (the baseline")
     assert "reach: X ProMP (>= 68.0). Lower bounds at VIBMetaSAC's first meta-test" in text
     assert text.endswith(
@@ -333,7 +336,6 @@ def test_ratio_kinds_group_exact_learned_first_and_missing_ratios():
 
 
 def test_ratio_kinds_set_each_learned_ratio_beside_the_papers_value_and_name_those_past_it():
-    report = _report()
 
     def ratio(value, lower=True, first=False):
         return {"ratio": value, "lower_bound": lower, "at_first_meta_test": first, "baseline_learned": True}
@@ -342,17 +344,16 @@ def test_ratio_kinds_set_each_learned_ratio_beside_the_papers_value_and_name_tho
         "HalfCheetahVel-v0": {"ratios": {"MAML-TRPO": ratio(220.0), "RL2": ratio(137.8)}},
         "Walker2dParams-v0": {"ratios": {"MAML-TRPO": ratio(340.1), "ProMP": ratio(250.0, first=True)}},
     }
-    text = report.ratio_kinds(families)
+    text = _readme().ratio_kinds(families)
     assert "HalfCheetahVel MAML-TRPO (>= 220.0; paper ≈4000); HalfCheetahVel RL2 (>= 137.8);" in text  # no RL2 value
     assert "Walker2dParams MAML-TRPO (>= 340.1; paper ≈200)." in text
     assert "Walker2dParams ProMP (>= 250.0)." in text  # a bound at VIBMetaSAC's first meta-test is set beside none
     assert text.endswith("At or past the paper's value: Walker2dParams MAML-TRPO (>= 340.1 against ≈200).")
     families["Walker2dParams-v0"]["ratios"]["MAML-TRPO"] = ratio(199.0)
-    assert report.ratio_kinds(families).endswith("None at or past the paper's value yet.")
+    assert _readme().ratio_kinds(families).endswith("None at or past the paper's value yet.")
 
 
 def test_algorithm2_reading_names_the_ratios_that_differ_on_vibmetasacs_algorithm2_curve():
-    report = _report()
 
     def ratio(value):
         return {"ratio": value, "lower_bound": True, "at_first_meta_test": False, "baseline_learned": True}
@@ -362,12 +363,12 @@ def test_algorithm2_reading_names_the_ratios_that_differ_on_vibmetasacs_algorith
         "ratios_algorithm2": {"MAML-TRPO": ratio(220.0), "RL2": ratio(110.2)},
     }
     same = "Read from VIBMetaSAC's Algorithm 2 curve (the paper's meta-test, table3.md), every ratio is the same"
-    assert report.algorithm2_reading({"X-v0": family}) == same + " but: X RL2 (>= 110.2)."
+    assert _readme().algorithm2_reading({"X-v0": family}) == same + " but: X RL2 (>= 110.2)."
     family["ratios_algorithm2"]["RL2"] = ratio(137.8)
-    assert report.algorithm2_reading({"X-v0": family}) == same + "."
+    assert _readme().algorithm2_reading({"X-v0": family}) == same + "."
     del family["ratios_algorithm2"]["RL2"]  # a VIBMetaSAC run without the Algorithm 2 reading
-    assert report.algorithm2_reading({"X-v0": family}) == same + " but: X RL2 (no Algorithm 2 reading)."
-    assert report.algorithm2_reading({"X-v0": {"ratios": {}, "ratios_algorithm2": {}}}) == ""
+    assert _readme().algorithm2_reading({"X-v0": family}) == same + " but: X RL2 (no Algorithm 2 reading)."
+    assert _readme().algorithm2_reading({"X-v0": {"ratios": {}, "ratios_algorithm2": {}}}) == ""
 
 
 def test_the_report_keeps_to_the_schedule_and_drops_probes_unless_asked(tmp_path):
@@ -431,10 +432,10 @@ def test_the_paper_batch_run_is_compared_with_the_same_seed_at_ours_at_the_same_
 
 def test_a_still_rising_baseline_whose_last_three_meta_tests_fall_says_so():
     report = _report()
-    assert report.last_three_fall([{"return": r} for r in (-50, -40, -45, -48)])
-    assert not report.last_three_fall([{"return": r} for r in (-50, -45, -40, -42)])
+    assert _readme().last_three_fall([{"return": r} for r in (-50, -40, -45, -48)])
+    assert not _readme().last_three_fall([{"return": r} for r in (-50, -45, -40, -42)])
     steps = [*(10**k for k in range(1, 11)), 12 * 10**9, 14 * 10**9]  # a jump at 1e9, then three small falls
     rising = _run("MAML-TRPO", steps, [-100, -95, -90, -85, -80, -75, -70, -65, -20, -21, -22, -23])
     family = report.family_results({"MAML-TRPO": [rising]})
     assert family["methods"]["MAML-TRPO"]["trend"] == "rising"
-    assert "not plateaued, but its last three meta-tests fall" in report.readme_table({"X-v0": family})
+    assert "not plateaued, but its last three meta-tests fall" in _readme().readme_table({"X-v0": family})

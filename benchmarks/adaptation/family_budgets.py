@@ -44,7 +44,7 @@ import common
 from common import machine
 from meta_configs import meta_config
 from pearl_curve import eval_schedule
-from table3_report import FAMILIES
+from table3_readme import FAMILIES
 
 import sb3_vib  # noqa: F401  (registers the env ids)
 from sb3_vib import VIBMetaSAC

@@ -8,7 +8,7 @@ MAML-TRPO, ProMP and RL2 runs; VIBMetaSAC's come from ``benchmarks/adaptation/pe
 works with any subset of them. ``--readme`` also writes the compact table of the README's "Reproducing the paper"
 section and the paragraph under it (the ratios by kind, each beside the paper's value, and those that differ on
 VIBMetaSAC's Algorithm 2 curve), between its two marker lines (``README_BEGIN``, ``README_END``), so the README's
-figures are the report's.
+figures are the report's (the README table and how each cell is worded: ``table3_readme.py``).
 
 The definitions (how a curve, an asymptote, a trend and the ratio are read) are those of
 ``benchmarks/table3/table3_analysis.py``, written into table3.md.
@@ -26,26 +26,24 @@ import common
 import table3_analysis
 from summary import update_summary
 from table3_analysis import BASELINES, OURS, curve_arrays, family_results, load_runs, value_at
+from table3_readme import (
+    FELL,
+    PAPER_RATIO,
+    TREND_CELL,
+    families_with_runs,
+    family_order,
+    fmt,
+    paper_cell,
+    ratio_cell,
+    ratio_value,
+    readme_parts,
+    readme_table,
+    short,
+)
 
 from sb3_vib.plotting import curve_figure, curve_panels, plot_band, save_curve_figure, save_panels
 
 RESULTS = common.RESULTS
-FAMILIES = [
-    "HalfCheetahVel-v0",
-    "Walker2dVel-v0",
-    "AntFwdBack-v0",
-    "Walker2dParams-v0",
-    "AntParams-v0",
-    "HumanoidDir-v0",
-]
-PAPER_RATIO = {
-    "Walker2dVel-v0": 5000,
-    "HalfCheetahVel-v0": 4000,
-    "AntFwdBack-v0": 2500,
-    "HumanoidDir-v0": 5000,
-    "Walker2dParams-v0": 200,
-    "AntParams-v0": 200,
-}
 # the paper's Figures 3-5: which families each one shows, as panels (a) and (b)
 PAPER_FIGURES = {
     "figure3": ("Walker2dVel-v0", "HalfCheetahVel-v0"),
@@ -53,17 +51,6 @@ PAPER_FIGURES = {
     "figure5": ("Walker2dParams-v0", "AntParams-v0"),
 }
 METHOD_COLORS = {"VIBMetaSAC": "tab:red", "MAML-TRPO": "tab:blue", "ProMP": "tab:green", "RL2": "tab:purple"}
-README_BEGIN = "<!-- the table below is written by benchmarks/table3/table3_report.py --readme README.md -->"
-README_END = "<!-- end of table3_report.py's table -->"
-# what a ratio cell says where VIBMetaSAC never reaches a baseline's asymptote, by VIBMetaSAC's trend
-VIB_SHORT_OF_IT = {
-    "plateaued": "VIBMetaSAC does not reach it: its curve has plateaued below it",
-    "rising": "VIBMetaSAC does not reach it yet: its curve is still rising",
-    "fell": "VIBMetaSAC does not reach it: its curve fell in its last tenth",
-}
-FELL = "fell in its last tenth"
-TREND_CELL = {"plateaued": "yes", "rising": "no", "fell": f"no: {FELL}"}  # table3.md's "plateaued" column
-TREND_WORDS = {"plateaued": "plateaued", "fell": FELL}  # the README's; "rising" reads per method
 
 
 def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
@@ -119,9 +106,9 @@ def _no_ratio_reason(r: dict[str, Any] | None) -> str:
     if r is not None and r["ratio"] is not None:  # at VIBMetaSAC's first meta-test
         return (
             f"VIBMetaSAC's first meta-test ({r['vib_steps']:,} env steps) is already at or above the baseline's "
-            f"asymptote: {_ratio_value(r)} bounds the ratio from below at its starting level, not a learned crossing"
+            f"asymptote: {ratio_value(r)} bounds the ratio from below at its starting level, not a learned crossing"
         )
-    return _ratio_cell(r)
+    return ratio_cell(r)
 
 
 def draw_family(ax: Any, family: dict[str, Any]) -> None:
@@ -170,49 +157,6 @@ def plot_paper_figure(name: str, families: dict[str, Any], path: Path) -> None:
     save_panels(fig, path, f"Figure {number}: mean ± 1 std over seeds, asymptotes dotted, Algorithm 2 reading dashed")
 
 
-def _ratio_cell(r: dict[str, Any] | None) -> str:
-    """A baseline's ratio cell (``r`` None: the family has no VIBMetaSAC run)."""
-    if r is None:
-        return "no VIBMetaSAC run"
-    if not r["baseline_learned"]:
-        return "none: the baseline is not above its first meta-test yet"
-    if r.get("baseline_fell"):
-        return "none: the baseline fell in its last tenth (its last points are no asymptote)"
-    if r["ratio"] is None:
-        return VIB_SHORT_OF_IT[r["vib_trend"]]
-    first = " (at VIBMetaSAC's first meta-test)" if r["at_first_meta_test"] else ""
-    return _ratio_value(r) + first
-
-
-def _ratio_value(r: dict[str, Any]) -> str:
-    """A defined ratio as a number, ">= " before a lower bound."""
-    return (">= " if r["lower_bound"] else "") + f"{r['ratio']:,.1f}"
-
-
-def _paper_ratio(env_id: str, method: str) -> int | None:
-    """The paper's Table 3 value (it reports ratios against MAML and ProMP only)."""
-    return PAPER_RATIO.get(env_id) if method in ("MAML-TRPO", "ProMP") else None
-
-
-def _paper_cell(env_id: str, method: str) -> str:
-    paper = _paper_ratio(env_id, method)
-    return "" if paper is None else f"≈{paper}"
-
-
-def _family_order(env_ids: set[str]) -> list[str]:
-    """The paper's families in its order (each one, with runs or not), then any other family with runs."""
-    return FAMILIES + sorted(env_ids - set(FAMILIES))
-
-
-def _families_with_runs(families: dict[str, Any]) -> list[str]:
-    """The env ids of ``families`` in :func:`_family_order`."""
-    return [e for e in _family_order(set(families)) if e in families]
-
-
-def _fmt(x: float | None, digits: int = 1) -> str:
-    return "—" if x is None else f"{x:,.{digits}f}"
-
-
 def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[str, Any], command: str) -> str:
     lines = [
         "# Table 3: meta-training sample efficiency against MAML-TRPO, ProMP (and RL2)",
@@ -225,21 +169,21 @@ def markdown(runs: dict[str, dict[str, list[dict[str, Any]]]], families: dict[st
         "| VIBMetaSAC steps to it | ratio (ours) | Algorithm 2 reading: steps to it, ratio | paper |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for env_id in _family_order(set(runs)):
+    for env_id in family_order(set(runs)):
         family = families.get(env_id)
         if family is None:
             lines.append(f"| {env_id} | no runs yet | | | | | | | | | ≈{PAPER_RATIO.get(env_id, '—')} |")
             continue
         for method, rec in family["methods"].items():
             r = family["ratios"].get(method)
-            ratio = "" if method == OURS else _ratio_cell(r)
-            vib_steps = _fmt(None if r is None else r["vib_steps"], 0)
+            ratio = "" if method == OURS else ratio_cell(r)
+            vib_steps = fmt(None if r is None else r["vib_steps"], 0)
             a2 = family["ratios_algorithm2"].get(method)
-            algorithm2 = "" if a2 is None else f"{_fmt(a2['vib_steps'], 0)}, {_ratio_cell(a2)}"
-            paper = _paper_cell(env_id, method)
+            algorithm2 = "" if a2 is None else f"{fmt(a2['vib_steps'], 0)}, {ratio_cell(a2)}"
+            paper = paper_cell(env_id, method)
             lines.append(
                 f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps']:,} | "
-                f"{_fmt(rec.get('asymptotic_return'))} | {_fmt(rec.get('steps_to_asymptote'), 0)} | "
+                f"{fmt(rec.get('asymptotic_return'))} | {fmt(rec.get('steps_to_asymptote'), 0)} | "
                 f"{TREND_CELL[rec['trend']]} | {vib_steps} | "
                 f"{ratio} | {algorithm2} | {paper} |"
             )
@@ -278,126 +222,16 @@ def plateau_table(families: dict[str, Any]) -> list[str]:
         "| family | method | mean over the tenth before | mean over the last tenth | gain | tolerance (5% of rise) |",
         "|---|---|---|---|---|---|",
     ]
-    for env_id in _families_with_runs(families):
+    for env_id in families_with_runs(families):
         for method, rec in families[env_id]["methods"].items():
             check = rec.get("plateau_check")
             if check is not None and check["last_tenth"] is not None:
                 gain = check["last_tenth"] - check["tenth_before"]
                 lines.append(
-                    f"| {env_id} | {method} | {_fmt(check['tenth_before'])} | {_fmt(check['last_tenth'])} | "
-                    f"{_fmt(gain)} | {_fmt(check['tolerance'])} |"
+                    f"| {env_id} | {method} | {fmt(check['tenth_before'])} | {fmt(check['last_tenth'])} | "
+                    f"{fmt(gain)} | {fmt(check['tolerance'])} |"
                 )
     return lines
-
-
-def readme_table(families: dict[str, Any]) -> str:
-    """The README's compact Table 3: per family and method the seeds, the env steps, the return the ratio reads (a
-    baseline's asymptote, VIBMetaSAC's last meta-test) and the ratio, as in table3.md."""
-    lines = [
-        "| family | method | seeds | meta-train env steps | return | ratio (ours) | paper |",
-        "|---|---|---:|---:|---|---|---:|",
-    ]
-    for env_id in _families_with_runs(families):
-        family = families[env_id]
-        for method, rec in family["methods"].items():
-            if method == OURS:
-                plateau = TREND_WORDS.get(rec["trend"], "still rising")
-                reading = f"{rec['curve'][-1]['return']:.1f} at its last meta-test (PEARL protocol; {plateau})"
-                ratio = ""
-            else:
-                plateau = TREND_WORDS.get(rec["trend"], "not plateaued")
-                if rec["trend"] == "rising" and last_three_fall(rec["curve"]):
-                    plateau = "not plateaued, but its last three meta-tests fall"
-                plateau = plateau if rec["learned"] else "not above its first meta-test"
-                reading = f"{rec['asymptotic_return']:.1f} asymptote ({plateau})"
-                ratio = _ratio_cell(family["ratios"].get(method))
-            lines.append(
-                f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps'] / 1e6:.2f}M | "
-                f"{reading} | {ratio} | {_paper_cell(env_id, method)} |"
-            )
-    sentences = [ratio_kinds(families), algorithm2_reading(families)]
-    return "\n".join(lines) + "\n\n" + " ".join(s for s in sentences if s) + "\n\n"
-
-
-def last_three_fall(curve: list[dict[str, Any]]) -> bool:
-    """Whether a merged curve's last three meta-tests each fall below the one before: a "still rising" reading (from
-    the log-step tenths) whose latest points go down says so."""
-    last = [p["return"] for p in curve[-3:]]
-    return len(last) == 3 and last[0] > last[1] > last[2]
-
-
-RATIO_KINDS = {
-    "exact": "Exact ratios (the baseline plateaued)",
-    "learned": "lower bounds (the baseline still rising) at a return VIBMetaSAC learned to reach",
-    "first": "lower bounds at VIBMetaSAC's first meta-test (its starting level: they say nothing yet against the "
-    "paper's values)",
-    "none": "no ratio",
-}
-
-
-def ratio_kind(r: dict[str, Any]) -> str:
-    """Which of :data:`RATIO_KINDS` a ratio record is."""
-    if r["ratio"] is None:
-        return "none"
-    return "first" if r["at_first_meta_test"] else "learned" if r["lower_bound"] else "exact"
-
-
-def ratio_kinds(families: dict[str, Any]) -> str:
-    """One paragraph under the README table: the ratios grouped by :func:`ratio_kind` (kinds with none left out),
-    each exact ratio and learned lower bound with the paper's value, and which of those are at or past it."""
-    kinds: dict[str, list[str]] = {kind: [] for kind in RATIO_KINDS}
-    against_paper: list[tuple[str, bool]] = []  # (name and values, at or past the paper's value)
-    for env_id in _families_with_runs(families):
-        for method, r in families[env_id]["ratios"].items():
-            kind = ratio_kind(r)
-            value = _ratio_cell(r) if kind == "none" else _ratio_value(r)
-            paper = _paper_ratio(env_id, method)
-            if kind in ("exact", "learned") and paper is not None:
-                against_paper.append((f"{_short(env_id)} {method} ({value} against ≈{paper})", r["ratio"] >= paper))
-                value += f"; paper ≈{paper}"
-            kinds[kind].append(f"{_short(env_id)} {method} ({value})")
-    parts = [f"{RATIO_KINDS[kind]}: {'; '.join(names)}" for kind, names in kinds.items() if names]
-    if against_paper:
-        past = [name for name, is_past in against_paper if is_past]
-        parts.append(
-            f"at or past the paper's value: {'; '.join(past)}" if past else "none at or past the paper's value yet"
-        )
-    return ". ".join(p[0].upper() + p[1:] for p in parts) + "."
-
-
-def algorithm2_reading(families: dict[str, Any]) -> str:
-    """The sentence under the README table on the ratios read from VIBMetaSAC's Algorithm 2 curve: the baselines
-    whose ratio cell differs there from the PEARL-protocol one (empty where no ratio has an Algorithm 2 reading)."""
-    pairs = [
-        (f"{_short(env_id)} {method}", r, families[env_id]["ratios_algorithm2"].get(method))
-        for env_id in _families_with_runs(families)
-        for method, r in families[env_id]["ratios"].items()
-    ]
-    if all(a2 is None for _, _, a2 in pairs):
-        return ""
-    differ = []
-    for name, r, a2 in pairs:
-        cell = "no Algorithm 2 reading" if a2 is None else _ratio_cell(a2)
-        if a2 is None or cell != _ratio_cell(r):
-            differ.append(f"{name} ({cell})")
-    same = "Read from VIBMetaSAC's Algorithm 2 curve (the paper's meta-test, table3.md), every ratio is the same"
-    return same + (f" but: {'; '.join(differ)}." if differ else ".")
-
-
-def _short(env_id: str) -> str:
-    return env_id.removesuffix("-v0")
-
-
-def readme_parts(path: Path) -> tuple[str, str]:
-    """The text of ``path`` before its table (through ``README_BEGIN``) and after it (from ``README_END``)."""
-    text = path.read_text()
-    begin, end = text.find(README_BEGIN), text.find(README_END)
-    if text.count(README_BEGIN) != 1 or text.count(README_END) != 1 or begin > end:
-        raise SystemExit(
-            f"{path}: --readme replaces the table between the lines\n  {README_BEGIN}\n  {README_END}\n"
-            "which must each appear once, in that order; add them where the table goes, or leave out --readme."
-        )
-    return text[: begin + len(README_BEGIN)] + "\n", text[end:]
 
 
 BATCH_STEPS = (1_000_000, 2_000_000, 5_000_000, 10_000_000, 20_000_000)  # where the two batches' curves are compared
@@ -419,7 +253,7 @@ def batch_comparison(ours: dict[str, Any], paper: dict[str, Any]) -> list[str]:
         "|---:|---:|---:|",
     ]
     for at in BATCH_STEPS:
-        cells = [_fmt(value_at(*curve_arrays(run["curve"]), at)) for run in (ours, paper)]
+        cells = [fmt(value_at(*curve_arrays(run["curve"]), at)) for run in (ours, paper)]
         lines.append(f"| {at:,} | {cells[0]} | {cells[1]} |")
     for batch, rec in zip(batches, records, strict=True):
         lines.append(
@@ -484,7 +318,7 @@ def main() -> None:
     families = {env_id: family_results(env_runs) for env_id, env_runs in runs.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     for env_id, family in families.items():
-        plot_family(env_id, family, args.out / f"table3_{_short(env_id)}.png")
+        plot_family(env_id, family, args.out / f"table3_{short(env_id)}.png")
         merge_summary(args.out / "summary.json", env_id, family)
     for name in PAPER_FIGURES:
         plot_paper_figure(name, families, args.out / f"{name}.png")
