@@ -143,7 +143,8 @@ def test_a_curve_that_fell_in_its_last_tenth_is_neither_plateaued_nor_given_a_ra
     cell = "none: the baseline fell in its last tenth (its last points are no asymptote)"
     assert _readme().ratio_cell(ratio) == cell
     assert _readme().ratio_kind(ratio) == "none"
-    assert "| -67.5 asymptote (fell in its last tenth) |" in _readme().readme_table({"X-v0": family})
+    row = _readme().readme_table({"X-v0": family}).splitlines()[2]
+    assert f"| {cell} (-67.5 asymptote at 10000.00M, 1 seed, fell in its last tenth) |" in row
     summary = tmp_path / "summary.json"
     summary.write_text('{"X-v0": {"times_vs_ProMP": 46.8, "times_lower_bound": true}}')
     report.merge_summary(summary, "X-v0", family)
@@ -182,9 +183,7 @@ def test_a_missing_ratio_says_whether_vibmetasacs_curve_has_plateaued_below_the_
         assert ratio["ratio"] is None and (ratio["vib_trend"] == "plateaued") is plateaued
         assert _readme().ratio_cell(ratio) == cell
         last = ours["curve"][-1]["return"]
-        assert f"| {last:.1f} at its last meta-test (PEARL protocol; {reading}) |" in _readme().readme_table(
-            {"X-v0": family}
-        )
+        assert f"| X-v0 | {last:.1f} at 0.00M, 1 seed, {reading} | {cell} (" in _readme().readme_table({"X-v0": family})
         assert f"No ratio: X MAML-TRPO ({cell})." in _readme().ratio_kinds({"X-v0": family})
     check = report.family_results({"VIBMetaSAC": [climbing]})["methods"]["VIBMetaSAC"]["plateau_check"]
     assert check["last_tenth"] - check["tenth_before"] > check["tolerance"] == pytest.approx(0.05 * 60.5)
@@ -302,8 +301,9 @@ def test_readme_table_is_the_reports_and_the_text_around_it_is_kept(tmp_path, mo
     assert text.startswith(f"intro\n{_readme().README_BEGIN}\n| family |")
     assert text.endswith(f"{_readme().README_END}\nafter\n")
     assert "stale" not in text
-    assert "| X-v0 | ProMP | 1 | 1.00M | -40.0 asymptote (plateaued) | 25.8 |  |" in text  # 1e4 / 387, as table3.md
-    assert "| X-v0 | VIBMetaSAC | 1 | 0.00M | -38.0 at its last meta-test (PEARL protocol; plateaued) |  |  |" in text
+    # one row per family, as the paper's Table 3: ProMP's ratio 1e4 / 387 as table3.md, the other baselines not run
+    row = "| X-v0 | -38.0 at 0.00M, 1 seed, plateaued | no run yet | 25.8 (-40.0 asymptote at 1.00M, 1 seed, plateaued)"
+    assert row + " | no run yet |  |" in text
     assert f"\n\nExact ratios (the baseline plateaued): X ProMP (25.8).\n\n{_readme().README_END}" in text
     report.main()
     assert readme.read_text() == text  # rewriting it changes nothing

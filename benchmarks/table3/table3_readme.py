@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from table3_analysis import OURS
+from table3_analysis import BASELINES, OURS
 
 FAMILIES = [
     "HalfCheetahVel-v0",
@@ -81,32 +81,50 @@ def fmt(x: float | None, digits: int = 1) -> str:
 
 
 def readme_table(families: dict[str, Any]) -> str:
-    """The README's compact Table 3: per family and method the seeds, the env steps, the return the ratio reads (a
-    baseline's asymptote, VIBMetaSAC's last meta-test) and the ratio, as in table3.md."""
+    """The README's compact Table 3, laid out as the paper's: a row per family, VIBMetaSAC's return at its last
+    meta-test, then per baseline the ratio (or why there is none) beside the asymptote it reads, and the paper's
+    value; the paragraph under it sorts the ratios by kind (table3.md has every column)."""
     lines = [
-        "| family | method | seeds | meta-train env steps | return | ratio (ours) | paper |",
-        "|---|---|---:|---:|---|---|---:|",
+        "| family | VIBMetaSAC (PEARL protocol, last meta-test) | MAML-TRPO: ratio (its asymptote) | ProMP | RL2 "
+        "| paper (MAML, ProMP) |",
+        "|---|---|---|---|---|---:|",
     ]
     for env_id in families_with_runs(families):
         family = families[env_id]
-        for method, rec in family["methods"].items():
-            if method == OURS:
-                plateau = TREND_WORDS.get(rec["trend"], "still rising")
-                reading = f"{rec['curve'][-1]['return']:.1f} at its last meta-test (PEARL protocol; {plateau})"
-                ratio = ""
-            else:
-                plateau = TREND_WORDS.get(rec["trend"], "not plateaued")
-                if rec["trend"] == "rising" and last_three_fall(rec["curve"]):
-                    plateau = "not plateaued, but its last three meta-tests fall"
-                plateau = plateau if rec["learned"] else "not above its first meta-test"
-                reading = f"{rec['asymptotic_return']:.1f} asymptote ({plateau})"
-                ratio = ratio_cell(family["ratios"].get(method))
-            lines.append(
-                f"| {env_id} | {method} | {len(rec['seeds'])} | {rec['meta_train_env_steps'] / 1e6:.2f}M | "
-                f"{reading} | {ratio} | {paper_cell(env_id, method)} |"
-            )
+        cells = [_vib_cell(family["methods"].get(OURS))]
+        for method in BASELINES:
+            rec = family["methods"].get(method)
+            cells.append(NO_RUN if rec is None else f"{ratio_cell(family['ratios'].get(method))} ({_reading(rec)})")
+        paper = PAPER_RATIO.get(env_id)
+        lines.append(f"| {env_id} | {' | '.join(cells)} | {'' if paper is None else f'≈{paper}'} |")
     sentences = [ratio_kinds(families), algorithm2_reading(families)]
     return "\n".join(lines) + "\n\n" + " ".join(s for s in sentences if s) + "\n\n"
+
+
+NO_RUN = "no run yet"
+
+
+def _seeds(rec: dict[str, Any]) -> str:
+    n = len(rec["seeds"])
+    return f"{n} seed{'s' if n > 1 else ''}"
+
+
+def _vib_cell(rec: dict[str, Any] | None) -> str:
+    """VIBMetaSAC's return at its last meta-test, where, over how many seeds, and its trend."""
+    if rec is None:
+        return NO_RUN
+    plateau = TREND_WORDS.get(rec["trend"], "still rising")
+    return f"{rec['curve'][-1]['return']:.1f} at {rec['meta_train_env_steps'] / 1e6:.2f}M, {_seeds(rec)}, {plateau}"
+
+
+def _reading(rec: dict[str, Any]) -> str:
+    """A baseline's asymptote, the env steps its mean curve reaches, its seeds and its trend."""
+    plateau = TREND_WORDS.get(rec["trend"], "not plateaued")
+    if rec["trend"] == "rising" and last_three_fall(rec["curve"]):
+        plateau = "not plateaued, but its last three meta-tests fall"
+    plateau = plateau if rec["learned"] else "not above its first meta-test"
+    steps = rec["meta_train_env_steps"] / 1e6
+    return f"{rec['asymptotic_return']:.1f} asymptote at {steps:.2f}M, {_seeds(rec)}, {plateau}"
 
 
 def last_three_fall(curve: list[dict[str, Any]]) -> bool:

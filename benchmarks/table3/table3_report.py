@@ -28,6 +28,7 @@ from summary import update_summary
 from table3_analysis import BASELINES, OURS, curve_arrays, family_results, load_runs, value_at
 from table3_readme import (
     FELL,
+    NO_RUN,
     PAPER_RATIO,
     TREND_CELL,
     families_with_runs,
@@ -95,9 +96,6 @@ def merge_summary(path: Path, env_id: str, family: dict[str, Any]) -> None:
     drop = tuple(k for m in BASELINES for k in (m, f"times_vs_{m}", f"times_vs_{m}_none")) + family_keys
     if entries or drop:
         update_summary(env_id, entries, path, drop)
-
-
-NO_RUN = "no run yet"
 
 
 def _no_ratio_reason(r: dict[str, Any] | None) -> str:
