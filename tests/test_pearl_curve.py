@@ -262,8 +262,8 @@ def test_against_pearl_sets_pearls_logged_seed_mean_beside_ours_in_log_steps_and
     assert record["last"] == {"env_steps": 1_000_000, "ours": 400.0} and record["pearl_task"] == "walker-rand-params"
     assert report.against_pearl("Walker2dVel-v0", steps, pearl) is None  # PEARL has no such task
     assert "| 1,000,000 | 433.3 | 400.0 | -33.3 |" in report.against_pearl_lines(record)
+    (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
     with pytest.raises(ValueError, match="no column"):
-        (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
         logs.read_progress(tmp_path / "bad.csv")
 
 

@@ -29,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: common puts its folders on the path
 import common
 from meta_configs import TEST_TASKS
-from pearl_logs import PEARL_TASKS, anchors
+from pearl_logs import DEFAULT_OUT, PEARL_TASKS, anchors
 from summary import update_summary
 from table3_analysis import value_at
 
@@ -37,7 +37,7 @@ from sb3_vib.plotting import curve_figure, plot_band, save_curve_figure
 
 RESULTS = common.RESULTS
 DEFAULT_RUNS = RESULTS / "table3_runs"  # the default config's seeds, which Table 3 also reads
-PEARL_LOGS = RESULTS / "pearl_logs.json"  # PEARL's own logs at 500k and 1M env steps (pearl_logs.py writes it)
+PEARL_LOGS = DEFAULT_OUT  # PEARL's own returns at 500k and 1M env steps, as pearl_logs.py writes them
 COMPARED_AT = 500_000  # VIBMetaSAC's return at this many env steps stands beside PEARL's too
 TARGETS = {"HalfCheetahVel-v0": (500_000, -45.0), "Walker2dParams-v0": (1_000_000, 600.0)}
 TARGET_SEEDS = 3

@@ -66,7 +66,8 @@ def load_runs(
     dirs: list[Path], probes: bool = False, left_out: list[str] | None = None
 ) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """``{env_id: {method: [run, ...]}}`` from every run JSON with a non-empty curve (later dirs win per file), less
-    the runs :func:`in_progress` (their file names appended to ``left_out`` where given).
+    the runs :func:`in_progress` (their file names appended to ``left_out`` where given; an earlier dir's closed copy
+    of such a run stays).
 
     A curve keeps its probes (``table3.py --probe-factor``: meta-tests off the log schedule) only with ``probes``:
     the report's asymptote is the mean of the schedule's last points, which probes would crowd."""
@@ -75,12 +76,13 @@ def load_runs(
         for path in sorted(d.glob("*_seed*.json")):
             run = json.loads(path.read_text())
             run["curve"] = [p for p in run.get("curve", []) if probes or not p.get("probe")]
-            if run["curve"] and in_progress(run):
-                by_name.pop(path.name, None)
+            if not run["curve"]:
+                continue
+            if in_progress(run):
                 if left_out is not None:
                     left_out.append(path.name)
-            elif run["curve"]:
-                by_name[path.name] = run
+                continue
+            by_name[path.name] = run
     runs: dict[str, dict[str, list[dict[str, Any]]]] = defaultdict(lambda: defaultdict(list))
     for run in by_name.values():
         runs[run["env_id"]][run["method"]].append(run)
