@@ -74,6 +74,18 @@ CONFIGS: dict[str, dict[str, Any]] = {
         eval_episodes=2,
         sac_learning_rate=1e-3,
     ),
+    # issue 48's Walker2dVel study: can SAC with the target velocity observed walk at speed in 300k env steps?
+    # (SB3's default lr 3e-4, as rl-zoo's Walker2d SAC)
+    "Walker2dVel-v0": dict(
+        **meta_config("Walker2dVel-v0"),
+        meta_steps=300_000,
+        episodes=3,
+        sac_steps=100_000,
+        sac_tasks=3,
+        oracle_steps=300_000,
+        eval_episodes=2,
+        sac_learning_rate=3e-4,
+    ),
 }
 
 
