@@ -33,6 +33,7 @@ VIB_SHORT_OF_IT = {
     "fell": "VIBMetaSAC does not reach it: its curve fell in its last tenth",
 }
 FELL = "fell in its last tenth"
+NO_RUN = "no run yet"
 TREND_CELL = {"plateaued": "yes", "rising": "no", "fell": f"no: {FELL}"}  # table3.md's "plateaued" column
 TREND_WORDS = {"plateaued": "plateaued", "fell": FELL}  # the README's; "rising" reads per method
 
@@ -61,8 +62,9 @@ def paper_ratio(env_id: str, method: str) -> int | None:
     return PAPER_RATIO.get(env_id) if method in ("MAML-TRPO", "ProMP") else None
 
 
-def paper_cell(env_id: str, method: str) -> str:
-    paper = paper_ratio(env_id, method)
+def paper_cell(env_id: str, method: str | None = None) -> str:
+    """The paper's value as a cell: per baseline (``method``) or the family's (the README's one column)."""
+    paper = PAPER_RATIO.get(env_id) if method is None else paper_ratio(env_id, method)
     return "" if paper is None else f"≈{paper}"
 
 
@@ -95,13 +97,9 @@ def readme_table(families: dict[str, Any]) -> str:
         for method in BASELINES:
             rec = family["methods"].get(method)
             cells.append(NO_RUN if rec is None else f"{ratio_cell(family['ratios'].get(method))} ({_reading(rec)})")
-        paper = PAPER_RATIO.get(env_id)
-        lines.append(f"| {env_id} | {' | '.join(cells)} | {'' if paper is None else f'≈{paper}'} |")
+        lines.append(f"| {env_id} | {' | '.join(cells)} | {paper_cell(env_id)} |")
     sentences = [ratio_kinds(families), algorithm2_reading(families)]
     return "\n".join(lines) + "\n\n" + " ".join(s for s in sentences if s) + "\n\n"
-
-
-NO_RUN = "no run yet"
 
 
 def _seeds(rec: dict[str, Any]) -> str:
