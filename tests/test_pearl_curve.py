@@ -296,3 +296,22 @@ def test_velocity_tracking_records_each_test_tasks_velocities_against_its_target
         ]
     )
     assert "| task | target v* |" in (tmp_path / "velocity_tracking_HalfCheetahVel.md").read_text()
+
+
+def test_seeds_of_different_lengths_share_the_500k_row_and_the_headline_averages_all_three_there():
+    report = _benchmark("pearl_curve_report")
+    runs = [_run(seed, []) for seed in range(3)]
+    runs[0]["curve"] = [{"env_steps": s, "return": r} for s, r in [(40_000, 0.0), (480_000, 600.0), (520_002, 640.0)]]
+    runs[0]["curve"] += [{"env_steps": 797_137, "return": 650.0}]  # a longer run, cut by its budget
+    runs[1]["curve"] = [{"env_steps": 40_001, "return": 10.0}, {"env_steps": 500_002, "return": 630.0}]
+    runs[2]["curve"] = [{"env_steps": 40_000, "return": 20.0}, {"env_steps": 500_001, "return": 620.0}]
+    steps, values = report.seed_curves(runs, "return")
+    assert steps.tolist() == [40_001, 480_000, 500_002, 520_002, 797_137]  # 500,001 and 500,002 are one row
+    seed0 = 600 + 40 * np.log(500_002 / 480_000) / np.log(520_002 / 480_000)  # in log steps
+    assert values[:, 2] == pytest.approx([seed0, 630.0, 620.0])
+    assert np.isnan(values[1:, 3:]).all() and not np.isnan(values[0]).any()
+    assert report.headline_seeds(runs, steps) == [0, 1, 2]
+    assert report.headline(steps, values) == (3, 500_002, pytest.approx((seed0 + 1250) / 3))
+    runs[2]["curve"] = runs[2]["curve"][:1]  # a seed stopped at 40k is left out of the headline
+    steps, values = report.seed_curves(runs, "return")
+    assert report.headline_seeds(runs, steps) == [0, 1]

@@ -6,7 +6,8 @@ Reads ``benchmarks/results/table3_runs/<family>_VIBMetaSAC_seed*.json``; writes
 ``benchmarks/results/pearl_curve_<family>.md`` and ``.png`` and the ``"VIBMetaSAC"`` record of
 ``summary.json`` (``seeds``, ``meta_train_env_steps``, ``pearl_protocol_return``, ``algorithm2_return``,
 ``curve`` = [[env_steps, mean PEARL-protocol return], ...]). Curves of different seeds are interpolated on the
-evaluation steps they share.
+union of their evaluation steps (:func:`seed_curves`); the headline is the mean over the seeds that reached 500k
+env steps (or, where none has, the longest run's last evaluation) at the last step all of them reached.
 
 A config variant (``pearl_curve.py --meta-kwargs ... --runs-dir benchmarks/results/pearl_curve_runs/<name>``) is
 reported apart, beside the default config's seeds at the same env steps, and leaves summary.json alone::
@@ -39,6 +40,7 @@ RESULTS = common.RESULTS
 DEFAULT_RUNS = RESULTS / "table3_runs"  # the default config's seeds, which Table 3 also reads
 PEARL_LOGS = DEFAULT_OUT  # PEARL's own returns at 500k and 1M env steps, as pearl_logs.py writes them
 COMPARED_AT = 500_000  # VIBMetaSAC's return at this many env steps stands beside PEARL's too
+STEP_MATCH = 0.005  # evaluations of different seeds this close in env steps are one row of the table
 TARGETS = {"HalfCheetahVel-v0": (500_000, -45.0), "Walker2dParams-v0": (1_000_000, 600.0)}
 TARGET_SEEDS = 3
 
@@ -50,15 +52,17 @@ def load_runs(env_id: str, runs_dir: Path = DEFAULT_RUNS) -> list[dict[str, Any]
 
 
 def seed_curves(runs: list[dict[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray]:
-    """The longest run's evaluation steps and each seed's ``key`` interpolated there, NaN past its last
-    evaluation (a run cut by its time budget): (steps, values[seed, step])."""
-    longest = max(runs, key=lambda r: r["curve"][-1]["env_steps"])
-    steps = np.array([p["env_steps"] for p in longest["curve"]])
+    """The union of the seeds' evaluation steps and each seed's ``key`` interpolated there (linearly in log steps,
+    as table3_analysis merges seeds), NaN past its last evaluation (a run cut by its time budget or given fewer env
+    steps): (steps, values[seed, step]). Steps within ``STEP_MATCH`` of a later one are that one's row, so that
+    seeds whose meta-tests land a few env steps apart (500,001 and 500,002) share it."""
+    union = np.unique(np.concatenate([[p["env_steps"] for p in r["curve"]] for r in runs]))
+    steps = union[np.append(union[1:] > union[:-1] * (1 + STEP_MATCH), True)]
     values = []
     for r in runs:
-        own = np.array([p["env_steps"] for p in r["curve"]])
-        row = np.interp(steps, own, [p[key] for p in r["curve"]])
-        row[steps > own[-1]] = np.nan
+        own = np.array([p["env_steps"] for p in r["curve"]], float)
+        row = np.interp(np.log(steps), np.log(own), [p[key] for p in r["curve"]])
+        row[steps > own[-1] * (1 + STEP_MATCH)] = np.nan
         values.append(row)
     return steps, np.array(values)
 
@@ -68,6 +72,14 @@ def headline(steps: np.ndarray, values: np.ndarray) -> tuple[int, int, float]:
     complete = ~np.isnan(values).any(axis=0)
     last = int(np.flatnonzero(complete)[-1])
     return values.shape[0], int(steps[last]), float(values[:, last].mean())
+
+
+def headline_seeds(runs: list[dict[str, Any]], steps: np.ndarray) -> list[int]:
+    """The runs the headline averages (at the last step all of them reached, :func:`headline`): those whose last
+    evaluation reached ``COMPARED_AT`` (the issue's 500k) or, where the longest run stops short of it, the longest
+    run's last evaluation, within 5%. A longer seed's points past that step stay in the curve."""
+    reach = min(int(steps[-1]), COMPARED_AT)
+    return [i for i, r in enumerate(runs) if r["curve"][-1]["env_steps"] >= 0.95 * reach]
 
 
 def mean_at(steps: np.ndarray, values: np.ndarray, at: int) -> float | None:
@@ -290,8 +302,7 @@ def main() -> None:
     print(text)
     if variant:  # the headline (summary.json) is the default config's
         return
-    # the headline: every seed that reached the longest run's last evaluation (within 5%)
-    full = [i for i, r in enumerate(runs) if r["curve"][-1]["env_steps"] >= 0.95 * steps[-1]]
+    full = headline_seeds(runs, steps)
     n_seeds, at, pearl_return = headline(steps, pearl[full])
     record = {
         "seeds": n_seeds,
