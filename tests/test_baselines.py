@@ -412,3 +412,29 @@ def test_rl2_meta_test_acts_on_the_observations_as_normalized_in_training():
     evaluate_rl2(Recorder(), env, env.tasks[:1], normalize_obs=lambda o: raw.append(o.copy()) or (o - 1.0) / 2.0)
     assert len(seen) == len(raw) == 40 and raw[0].shape == (1, env.observation_space.shape[0])
     np.testing.assert_allclose(np.concatenate(seen), (np.concatenate(raw) - 1.0) / 2.0)
+
+
+@pytest.mark.parametrize("n_train_tasks", [2, 8])
+def test_a_meta_iteration_samples_a_full_meta_batch_repeating_tasks_only_where_the_family_has_too_few(
+    monkeypatch, n_train_tasks
+):
+    """As the original's ``sample_tasks`` (AntFwdBack's two directions fill 40 slots): the meta-batch is its size
+    on every family; distinct tasks where there are enough of them."""
+    sampler = TaskSampler("PointGoal-v0", 4, 2, n_train_tasks=n_train_tasks, n_test_tasks=2, seed=0)
+    learner = ProMP(sampler, seed=0)
+    drawn = []
+
+    def record(task_ids):
+        drawn.append(np.asarray(task_ids))
+        raise StopIteration
+
+    monkeypatch.setattr(learner, "sample_adapted", record)
+    for _ in range(20):
+        with pytest.raises(StopIteration):
+            learner.train_iteration()
+    train = set(sampler.train_task_ids.tolist())
+    assert all(len(ids) == 4 and set(ids.tolist()) <= train for ids in drawn)
+    if n_train_tasks >= 4:
+        assert all(len(set(ids.tolist())) == 4 for ids in drawn)
+    else:
+        assert set(np.concatenate(drawn).tolist()) == train and any(len(set(ids.tolist())) < 4 for ids in drawn)

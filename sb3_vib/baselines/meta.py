@@ -84,9 +84,11 @@ class MetaPolicyGradient:
         return MetaBatch(pre, post, _mean_return(pre_episodes), _mean_return(post_episodes))
 
     def train_iteration(self) -> dict[str, Any]:
-        """One meta-iteration on ``meta_batch_size`` train tasks drawn without replacement."""
+        """One meta-iteration on ``meta_batch_size`` train tasks, drawn without replacement; a family with fewer
+        train tasks (AntFwdBack's 2 directions) fills the batch with repeats, as the original's ``sample_tasks``
+        draws its tasks (with replacement), so that an iteration samples as many episodes on every family."""
         ids = self.sampler.train_task_ids
-        task_ids = self.rng.choice(ids, size=min(self.meta_batch_size, len(ids)), replace=False)
+        task_ids = self.rng.choice(ids, size=self.meta_batch_size, replace=len(ids) < self.meta_batch_size)
         steps_before = self.sampler.total_env_steps
         batch = self.sample_adapted(task_ids)
         self.meta_train_env_steps += self.sampler.total_env_steps - steps_before
