@@ -228,6 +228,9 @@ def test_the_target_is_judged_on_three_seeds_only(monkeypatch):
     assert "protocol: not judged yet (2 of 3 seeds at 80000; the mean so far: reached at 80000" in verdict(runs[:2])
     runs[2]["curve"] = runs[2]["curve"][:1]  # a third seed stopped at 40k
     assert "protocol: not judged yet (2 of 3 seeds at 80000; the mean so far: not reached" in verdict(runs)
+    steps, pearl = report.seed_curves(runs, "return")  # against PEARL: the headline's seeds, not cut at seed 2's 40k
+    text = report.markdown("HalfCheetahVel-v0", runs, steps, pearl, report.seed_curves(runs, "algorithm2_return")[1])
+    assert "VIBMetaSAC: mean of 2 seed(s)" in text and "| 80,000 (VIBMetaSAC's last) | — | -40.0 | — |" in text
 
 
 def _pearl_logs(root, seeds):

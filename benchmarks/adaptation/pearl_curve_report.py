@@ -93,7 +93,8 @@ def mean_at(steps: np.ndarray, values: np.ndarray, at: int) -> float | None:
 def against_pearl(env_id: str, steps: np.ndarray, pearl: np.ndarray) -> dict[str, Any] | None:
     """VIBMetaSAC's PEARL-protocol return beside PEARL's own (its published logs' seed mean, ``PEARL_LOGS``) at
     each step those give, and at VIBMetaSAC's last step (every seed's last shared evaluation); None for a family
-    without a PEARL task."""
+    without a PEARL task. ``pearl`` holds the headline's seeds (:func:`headline_seeds`), so that a seed still short of
+    500k does not cut the comparison at its last step."""
     pearl_at = dict(anchors(env_id, PEARL_LOGS))
     if not pearl_at:
         return None
@@ -211,7 +212,7 @@ def markdown(
             f"| {r['seed']} | {last['env_steps']} | {last['updates']} | {r['complete']} | {p:.1f} | "
             f"{second:.1f} ± {ci:.1f} | {'yes' if ok else 'NO'} |"
         )
-    comparison_to_pearl = against_pearl(env_id, steps, pearl)
+    comparison_to_pearl = against_pearl(env_id, steps, pearl[headline_seeds(runs, steps)])  # the headline's seeds
     if comparison_to_pearl is not None:
         lines += ["", *against_pearl_lines(comparison_to_pearl)]
     if env_id in TARGETS:
@@ -310,7 +311,7 @@ def main() -> None:
         "pearl_protocol_return": pearl_return,
         "algorithm2_return": headline(steps, a2[full])[2],
         "curve": [[int(s), float(v)] for s, v in zip(steps, np.nanmean(pearl[full], axis=0), strict=True)],
-        "against_pearl": against_pearl(args.env, steps, pearl),
+        "against_pearl": against_pearl(args.env, steps, pearl[full]),
         "partial_seeds": [
             {
                 "seed": r["seed"],
