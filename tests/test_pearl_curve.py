@@ -258,12 +258,13 @@ def test_against_pearl_sets_pearls_logged_seed_mean_beside_ours_in_log_steps_and
     pearl = np.array([[100.0, 300.0, 400.0], [200.0, 500.0, np.nan]])  # seed 1 stopped at 1M
     assert report.mean_at(steps, pearl, 500_000) == pytest.approx(150 + 0.5 * (400 - 150))  # halfway in log steps
     assert report.mean_at(steps, pearl, 2_000_000) is None
-    record = report.against_pearl("Walker2dParams-v0", steps, pearl)
+    runs = [{"curve": [{"env_steps": 2_000_000}]}, {"curve": [{"env_steps": 1_000_000}]}]  # both past 500k
+    record = report.against_pearl("Walker2dParams-v0", runs, steps, pearl)
     rows = {r["env_steps"]: r for r in record["at_anchors"]}
     assert rows[1_000_000] == {"env_steps": 1_000_000, "pearl": 433.3, "ours": 400.0, "gap": pytest.approx(-33.3)}
     assert rows[500_000] == {"env_steps": 500_000, "pearl": 150.0, "ours": 275.0, "gap": pytest.approx(125.0)}
     assert record["last"] == {"env_steps": 1_000_000, "ours": 400.0} and record["pearl_task"] == "walker-rand-params"
-    assert report.against_pearl("Walker2dVel-v0", steps, pearl) is None  # PEARL has no such task
+    assert report.against_pearl("Walker2dVel-v0", runs, steps, pearl) is None  # PEARL has no such task
     assert "| 1,000,000 | 433.3 | 400.0 | -33.3 |" in report.against_pearl_lines(record)
     (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
     with pytest.raises(ValueError, match="no column"):

@@ -90,14 +90,17 @@ def mean_at(steps: np.ndarray, values: np.ndarray, at: int) -> float | None:
     return value_at(steps[known], mean[known], at)
 
 
-def against_pearl(env_id: str, steps: np.ndarray, pearl: np.ndarray) -> dict[str, Any] | None:
+def against_pearl(
+    env_id: str, runs: list[dict[str, Any]], steps: np.ndarray, pearl: np.ndarray
+) -> dict[str, Any] | None:
     """VIBMetaSAC's PEARL-protocol return beside PEARL's own (its published logs' seed mean, ``PEARL_LOGS``) at
-    each step those give, and at VIBMetaSAC's last step (every seed's last shared evaluation); None for a family
-    without a PEARL task. ``pearl`` holds the headline's seeds (:func:`headline_seeds`), so that a seed still short of
-    500k does not cut the comparison at its last step."""
+    each step those give, and at VIBMetaSAC's last step (the last evaluation all its seeds share); None for a family
+    without a PEARL task. Its seeds are the headline's (:func:`headline_seeds`), so that a seed still short of 500k
+    does not cut the comparison at its last step."""
     pearl_at = dict(anchors(env_id, PEARL_LOGS))
     if not pearl_at:
         return None
+    pearl = pearl[headline_seeds(runs, steps)]
     n_seeds, last_step, last_return = headline(steps, pearl)
     rows = []
     for at in sorted({*pearl_at, COMPARED_AT}):  # the issue's 500k, and every anchor
@@ -212,7 +215,7 @@ def markdown(
             f"| {r['seed']} | {last['env_steps']} | {last['updates']} | {r['complete']} | {p:.1f} | "
             f"{second:.1f} ± {ci:.1f} | {'yes' if ok else 'NO'} |"
         )
-    comparison_to_pearl = against_pearl(env_id, steps, pearl[headline_seeds(runs, steps)])  # the headline's seeds
+    comparison_to_pearl = against_pearl(env_id, runs, steps, pearl)
     if comparison_to_pearl is not None:
         lines += ["", *against_pearl_lines(comparison_to_pearl)]
     if env_id in TARGETS:
@@ -311,7 +314,7 @@ def main() -> None:
         "pearl_protocol_return": pearl_return,
         "algorithm2_return": headline(steps, a2[full])[2],
         "curve": [[int(s), float(v)] for s, v in zip(steps, np.nanmean(pearl[full], axis=0), strict=True)],
-        "against_pearl": against_pearl(args.env, steps, pearl[full]),
+        "against_pearl": against_pearl(args.env, runs, steps, pearl),
         "partial_seeds": [
             {
                 "seed": r["seed"],
