@@ -314,8 +314,8 @@ def test_seeds_of_different_lengths_share_the_500k_row_and_the_headline_averages
     seed0 = 600 + 40 * np.log(500_002 / 480_000) / np.log(520_002 / 480_000)  # in log steps
     assert values[:, 2] == pytest.approx([seed0, 630.0, 620.0])
     assert np.isnan(values[1:, 3:]).all() and not np.isnan(values[0]).any()
-    assert report.headline_seeds(runs, steps) == [0, 1, 2]
+    assert report.full_seeds(runs) == [0, 1, 2]
     assert report.headline(steps, values) == (3, 500_002, pytest.approx((seed0 + 1250) / 3))
     runs[2]["curve"] = runs[2]["curve"][:1]  # a seed stopped at 40k is left out of the headline
     steps, values = report.seed_curves(runs, "return")
-    assert report.headline_seeds(runs, steps) == [0, 1]
+    assert report.full_seeds(runs) == [0, 1]

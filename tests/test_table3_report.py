@@ -240,7 +240,8 @@ def test_report_writes_a_row_and_a_figure_for_a_family_with_vibmetasac_runs_only
     monkeypatch.setattr(sys, "argv", ["table3_report.py", "--runs-dir", str(runs_dir), "--out", str(out)])
     report.main()
     table = (out / "table3.md").read_text()
-    assert "| Walker2dVel-v0 | VIBMetaSAC | 2 | 10,800 |" in table  # the steps both seeds reached
+    assert "| Walker2dVel-v0 | VIBMetaSAC | 1 | 40,800 |" in table  # seed 1, short of seed 0's steps, left out
+    assert "Left out of VIBMetaSAC's curve until they reach 500,000 env steps: Walker2dVel seed 1 (10,800" in table
     assert "| AntFwdBack-v0 | VIBMetaSAC | 1 | 800 |" in table
     assert "| HumanoidDir-v0 | no runs yet |" in table
     assert (out / "table3_Walker2dVel.png").stat().st_size > 0 and (out / "table3_AntFwdBack.png").exists()
@@ -400,6 +401,23 @@ def test_a_run_whose_segment_is_still_running_is_left_out_until_the_segment_ends
     (tmp_path / "runs" / "X_MAML-TRPO_seed0.json").write_text(json.dumps({**running, "env_id": "X-v0"}))
     assert "MAML-TRPO" in analysis.load_runs([tmp_path / "runs"])["X-v0"]
     assert analysis.in_progress({"segments": [{}]}) and not analysis.in_progress({})  # pearl_curve.py: key absent
+
+
+def test_a_vibmetasac_seed_stopped_early_joins_its_curve_only_once_it_reaches_500k():
+    """A seed in its first segment (70k) would cut VIBMetaSAC's merged curve, and every ratio read from it, to 70k."""
+    report = _report()
+    steps = [800, 40_000, 70_000, 200_000, 500_000]
+    full = [_run("VIBMetaSAC", steps, [-90.0, -60.0, -50.0, -40.0, -35.0], seed=s) for s in (0, 1)]
+    early = _run("VIBMetaSAC", steps[:3], [-95.0, -70.0, -65.0], seed=2)
+    baseline = _run("ProMP", [10**k for k in range(3, 8)], [-100.0, -70.0, -45.0, -38.0, -38.0])
+    alone = report.family_results({"ProMP": [baseline], "VIBMetaSAC": full})
+    family = report.family_results({"ProMP": [baseline], "VIBMetaSAC": [*full, early]})
+    ours = family["methods"]["VIBMetaSAC"]
+    assert ours["seeds"] == [0, 1] and ours["meta_train_env_steps"] == 500_000
+    assert family["ratios"]["ProMP"] == alone["ratios"]["ProMP"] and family["ratios"]["ProMP"]["ratio"] is not None
+    early["curve"] += [{"env_steps": s, "return": r} for s, r in [(200_000, -45.0), (500_000, -36.0)]]
+    assert report.family_results({"VIBMetaSAC": [*full, early]})["methods"]["VIBMetaSAC"]["seeds"] == [0, 1, 2]
+    assert report.table3_analysis.full_seeds([early]) == [0]  # where no seed reached 500k, the longest stands
 
 
 def test_segment_end_meta_tests_stay_out_of_the_asymptote_window_but_on_the_curve():

@@ -32,14 +32,13 @@ import common
 from meta_configs import TEST_TASKS
 from pearl_logs import DEFAULT_OUT, PEARL_TASKS, anchors
 from summary import update_summary
-from table3_analysis import value_at
+from table3_analysis import COMPARED_AT, full_seeds, value_at
 
 from sb3_vib.plotting import curve_figure, plot_band, save_curve_figure
 
 RESULTS = common.RESULTS
 DEFAULT_RUNS = RESULTS / "table3_runs"  # the default config's seeds, which Table 3 also reads
 PEARL_LOGS = DEFAULT_OUT  # PEARL's own returns at 500k and 1M env steps, as pearl_logs.py writes them
-COMPARED_AT = 500_000  # VIBMetaSAC's return at this many env steps stands beside PEARL's too
 STEP_MATCH = 0.005  # evaluations of different seeds this close in env steps are one row of the table
 TARGETS = {"HalfCheetahVel-v0": (500_000, -45.0), "Walker2dParams-v0": (1_000_000, 600.0)}
 TARGET_SEEDS = 3
@@ -74,14 +73,6 @@ def headline(steps: np.ndarray, values: np.ndarray) -> tuple[int, int, float]:
     return values.shape[0], int(steps[last]), float(values[:, last].mean())
 
 
-def headline_seeds(runs: list[dict[str, Any]], steps: np.ndarray) -> list[int]:
-    """The runs the headline averages (at the last step all of them reached, :func:`headline`): those whose last
-    evaluation reached ``COMPARED_AT`` (the issue's 500k) or, where the longest run stops short of it, the longest
-    run's last evaluation, within 5%. A longer seed's points past that step stay in the curve."""
-    reach = min(int(steps[-1]), COMPARED_AT)
-    return [i for i, r in enumerate(runs) if r["curve"][-1]["env_steps"] >= 0.95 * reach]
-
-
 def mean_at(steps: np.ndarray, values: np.ndarray, at: int) -> float | None:
     """The mean over seeds at ``at`` env steps, interpolated linearly in log steps between evaluations; None when
     some seed has not reached it (``values`` is NaN past a seed's last evaluation)."""
@@ -95,12 +86,12 @@ def against_pearl(
 ) -> dict[str, Any] | None:
     """VIBMetaSAC's PEARL-protocol return beside PEARL's own (its published logs' seed mean, ``PEARL_LOGS``) at
     each step those give, and at VIBMetaSAC's last step (the last evaluation all its seeds share); None for a family
-    without a PEARL task. Its seeds are the headline's (:func:`headline_seeds`), so that a seed still short of 500k
-    does not cut the comparison at its last step."""
+    without a PEARL task. Its seeds are the headline's (``table3_analysis.full_seeds``), so that a seed still short
+    of 500k does not cut the comparison at its last step."""
     pearl_at = dict(anchors(env_id, PEARL_LOGS))
     if not pearl_at:
         return None
-    pearl = pearl[headline_seeds(runs, steps)]
+    pearl = pearl[full_seeds(runs)]
     n_seeds, last_step, last_return = headline(steps, pearl)
     rows = []
     for at in sorted({*pearl_at, COMPARED_AT}):  # the issue's 500k, and every anchor
@@ -306,7 +297,7 @@ def main() -> None:
     print(text)
     if variant:  # the headline (summary.json) is the default config's
         return
-    full = headline_seeds(runs, steps)
+    full = full_seeds(runs)
     n_seeds, at, pearl_return = headline(steps, pearl[full])
     record = {
         "seeds": n_seeds,

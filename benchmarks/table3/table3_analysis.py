@@ -7,7 +7,8 @@ Definitions (written into table3.md):
 
 - A method's curve on a family: the mean over seeds (and std) of the meta-test return against meta-training env
   steps, each seed's curve interpolated (linearly in log steps) onto the union of their meta-test steps, within
-  the steps every seed reached.
+  the steps every seed reached. VIBMetaSAC's merges the seeds that reached 500k env steps (or, where none has,
+  the longest's last meta-test, within 5%): a seed stopped early, in its first segment, would cut it short.
 - A baseline's asymptote: the mean of its mean curve over its last ``max(2, ceil(10%))`` scheduled meta-test points:
   the meta-tests that close a resumed run's segments (``"segment_end"``) are plotted but kept out of the window (and
   of the trend check), where one per segment would crowd it. Its steps to the asymptote: where the mean curve first
@@ -52,6 +53,7 @@ ALGORITHM2 = "algorithm2_return"  # VIBMetaSAC's second reading of each meta-tes
 PLATEAU_TOLERANCE = 0.05
 PLATEAU_SPAN = 0.1  # the trend check's window: a tenth of the curve's log-step span
 PLATEAU_GRID = 201  # evenly spaced log steps the check averages over (20 per window)
+COMPARED_AT = 500_000  # the env steps every VIBMetaSAC seed is run to (issue 48): its curve merges the seeds there
 
 
 def in_progress(run: dict[str, Any]) -> bool:
@@ -87,6 +89,15 @@ def load_runs(
     for run in by_name.values():
         runs[run["env_id"]][run["method"]].append(run)
     return runs
+
+
+def full_seeds(runs: list[dict[str, Any]]) -> list[int]:
+    """The runs whose last meta-test reached ``COMPARED_AT`` or, where the longest run stops short of it, the
+    longest run's last meta-test, within 5%: the VIBMetaSAC seeds its curve merges, so that a seed stopped early
+    (a first segment) does not cut the curve to its own steps."""
+    longest = max(r["curve"][-1]["env_steps"] for r in runs)
+    reach = min(longest, COMPARED_AT)
+    return [i for i, r in enumerate(runs) if r["curve"][-1]["env_steps"] >= 0.95 * reach]
 
 
 def mean_curve(
@@ -183,8 +194,14 @@ def family_results(env_runs: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Per method: seeds, curve, asymptote; per baseline: the ratio against VIBMetaSAC where it is defined."""
     out: dict[str, Any] = {"methods": {}, "ratios": {}, "ratios_algorithm2": {}}
     for method, runs in env_runs.items():
+        short: dict[int, int] = {}
+        if method == OURS:
+            kept = full_seeds(runs)
+            short = {r["seed"]: r["curve"][-1]["env_steps"] for i, r in enumerate(runs) if i not in kept}
+            runs = [runs[i] for i in kept]
         steps, mean, std = mean_curve(runs)
         record = {
+            "short_seeds": short,  # VIBMetaSAC's seeds left out of its curve: their last meta-test's env steps
             "seeds": sorted(r["seed"] for r in runs),
             "meta_train_env_steps": int(steps[-1]),
             "complete": all(r.get("complete") for r in runs),

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/: com
 import common
 import table3_analysis
 from summary import update_summary
-from table3_analysis import BASELINES, OURS, curve_arrays, family_results, load_runs, value_at
+from table3_analysis import BASELINES, COMPARED_AT, OURS, curve_arrays, family_results, load_runs, value_at
 from table3_readme import (
     FELL,
     NO_RUN,
@@ -323,6 +323,13 @@ def main() -> None:
     text = markdown(runs, families, command)
     if left_out:
         text += f"\nLeft out, a segment still running (it joins when the segment ends): {', '.join(left_out)}.\n"
+    cut = [
+        f"{short(env_id)} seed {seed} ({steps:,} env steps)"
+        for env_id, family in families.items()
+        for seed, steps in family["methods"].get(OURS, {}).get("short_seeds", {}).items()
+    ]
+    if cut:
+        text += f"\nLeft out of VIBMetaSAC's curve until they reach {COMPARED_AT:,} env steps: {', '.join(cut)}.\n"
     for paper in (p for runs_of in load_runs([args.paper_batch_dir]).values() for ps in runs_of.values() for p in ps):
         same = [r for r in runs.get(paper["env_id"], {}).get(paper["method"], []) if r["seed"] == paper["seed"]]
         if same:
