@@ -5,9 +5,11 @@ every barrier: ``sb3_vib/common/threads.py``).
 
     python benchmarks/speed/update_threads.py [--families AntParams-v0 HumanoidDir-v0] [--updates 40] [--rounds 3]
 
-Per family: a model at the config with one episode collected per train task, then ``--rounds`` alternating
+Per family: a model at the config after ``n_train_tasks`` x 200 env steps of ``learn`` (the initial collection,
+then iterations at 1 update each: every task's buffer holds transitions), then ``--rounds`` alternating
 rounds of ``--updates`` gradient steps at each thread count (after 3 for warm-up); the best round of each is kept.
-Writes ``benchmarks/results/update_threads.md``.
+Writes ``benchmarks/results/update_threads.md`` (its machine line's "(1 thread)" is torch's setting outside the
+timed blocks).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ def seconds_per_update(env_id: str, n_updates: int, rounds: int) -> dict[int, fl
     cfg = meta_config(env_id)
     kwargs = {**cfg["meta_kwargs"], "initial_steps_per_task": 1, "gradient_steps": 1}
     model = VIBMetaSAC("MlpPolicy", make_vec_env(env_id, n_envs=cfg["n_envs"], seed=0), seed=0, **kwargs)
-    model.learn(model.n_train_tasks * 200 + 1)  # the initial collection (an episode per train task)
+    model.learn(model.n_train_tasks * 200 + 1)  # a replay buffer to sample from (the timed steps come below)
     best = {t: float("inf") for t in THREADS}
     for _ in range(rounds):
         for threads in THREADS:
